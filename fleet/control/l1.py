@@ -1,0 +1,133 @@
+"""Inner loop: L1 adaptive output feedback per velocity channel, eqs. (4.12)-(4.17).
+
+The linear parts (output predictor + adaptation, and the low-pass filter C(s)) are
+discretised exactly for inputs held over one step ``h``; the projection operator
+becomes a clip to the bound ``|sigma_hat| <= sigma_bound`` after each step. Exactness
+is what lets a large adaptation gain run at a modest step size: the continuous
+predictor/adaptation pair has poles at s^2 + m s + Gamma m = 0, which explicit Euler
+would destabilise at ``h * sqrt(Gamma m) ~ 0.2``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from scipy import signal
+from scipy.linalg import expm
+
+
+@dataclass(frozen=True)
+class L1Params:
+    """Design of one channel: M(s) = m/(s+m), C(s) = c/(s+c), gain Gamma, bound sigma_b."""
+
+    m: float
+    c: float
+    gamma: float
+    sigma_bound: float
+
+
+class L1State(NamedTuple):
+    v_hat: float = 0.0
+    sigma_hat: float = 0.0
+    u: float = 0.0  # output of C(s), i.e. the control applied over the next step
+
+
+@dataclass(frozen=True)
+class L1Channel:
+    """An L1 channel discretised at step ``h``; :meth:`step` is pure."""
+
+    params: L1Params
+    h: float
+    phi: tuple[float, float, float, float]
+    gam: tuple[float, float, float, float]
+    c_decay: float
+
+    @classmethod
+    def design(cls, p: L1Params, h: float) -> "L1Channel":
+        # d/dt [v_hat, sigma_hat] = A [v_hat, sigma_hat] + B [u, v]            (4.12), (4.13)
+        #   v_hat' = -m v_hat + m (u + sigma_hat);  sigma_hat' = -Gamma (v_hat - v)
+        a = np.array([[-p.m, p.m], [-p.gamma, 0.0]])
+        b = np.array([[p.m, 0.0], [0.0, p.gamma]])
+        big = np.zeros((4, 4))
+        big[:2, :2] = a
+        big[:2, 2:] = b
+        e = expm(big * h)
+        phi, gam = e[:2, :2], e[:2, 2:]
+        return cls(p, h, tuple(map(float, phi.ravel())), tuple(map(float, gam.ravel())), math.exp(-p.c * h))
+
+    def step(self, s: L1State, v: float, v_c: float) -> tuple[float, L1State]:
+        """Apply ``u`` over the next step and advance predictor, adaptation and filter."""
+        p00, p01, p10, p11 = self.phi
+        g00, g01, g10, g11 = self.gam
+        u = s.u
+        v_hat = p00 * s.v_hat + p01 * s.sigma_hat + g00 * u + g01 * v
+        sig = p10 * s.v_hat + p11 * s.sigma_hat + g10 * u + g11 * v
+        sb = self.params.sigma_bound
+        sig = min(max(sig, -sb), sb)  # Proj(sigma_hat, -v_tilde)                     (4.13)
+        # u(s) = C(s) (v_c(s) - sigma_hat(s))                                         (4.14)
+        u_next = self.c_decay * u + (1.0 - self.c_decay) * (v_c - s.sigma_hat)
+        return u, L1State(v_hat, sig, u_next)
+
+    def init(self) -> L1State:
+        return L1State()
+
+
+# ----------------------------------------------------------------------------- design checks
+
+
+def h_tf(a: float, b: float, p: L1Params) -> tuple[np.ndarray, np.ndarray]:
+    """H(s) = G M / (C G + (1 - C) M) for G = b/(s+a), as (num, den) polynomials  (4.15).
+
+    Multiplying out: H(s) = b m (s + c) / (m s^2 + (m a + c b) s + c b m).
+    """
+    return np.array([b * p.m, b * p.m * p.c]), np.array([p.m, p.m * a + p.c * b, p.c * b * p.m])
+
+
+def h_stable(a: float, b: float, p: L1Params) -> bool:
+    """Condition (4.15): all poles of H in the open left half-plane."""
+    _, den = h_tf(a, b, p)
+    return bool(np.all(np.real(np.roots(den)) < 0.0))
+
+
+def impulse_response(num: np.ndarray, den: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Impulse response of a strictly proper transfer function on the grid ``t``.
+
+    Modal evaluation y(t) = C V exp(L t) V^-1 B of the controllable canonical form
+    (vectorised over ``t``); falls back to :func:`scipy.signal.impulse` when the modes
+    are (nearly) repeated.
+    """
+    a, b, c, _ = signal.tf2ss(num, den)
+    lam, vec = np.linalg.eig(a)
+    if np.linalg.cond(vec) > 1e8:
+        return signal.impulse((num, den), T=t)[1]
+    left = (c @ vec).ravel()
+    right = np.linalg.solve(vec, b).ravel()
+    return np.real(np.exp(np.outer(t, lam)) @ (left * right))
+
+
+def l1_norm(num: np.ndarray, den: np.ndarray, n: int = 200_001) -> float:
+    """L1 norm (integral of |impulse response|) of a strictly proper stable transfer function.
+
+    Integrated over 40 time constants of the slowest pole, where the tail is below e^-40.
+    """
+    slow = float(np.min(-np.real(np.roots(den))))
+    t = np.linspace(0.0, 40.0 / max(slow, 1e-6), n)
+    return float(np.trapezoid(np.abs(impulse_response(num, den, t)), t))
+
+
+def l1_condition(a: float, b: float, p: L1Params) -> float:
+    """||H (1 - C)||_L1 of condition (4.16); the design needs this times L < 1.
+
+    H (1 - C) = b m s / (m s^2 + (m a + c b) s + c b m).
+    """
+    _, den = h_tf(a, b, p)
+    return l1_norm(np.array([b * p.m, 0.0]), den)
+
+
+def reference_tf(a: float, b: float, p: L1Params) -> tuple[np.ndarray, np.ndarray]:
+    """v_ref / v_c of the closed-loop reference system (4.17) for z = 0: H(s) C(s)."""
+    num, den = h_tf(a, b, p)
+    return np.polymul(num, [p.c]), np.polymul(den, [1.0, p.c])

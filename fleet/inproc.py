@@ -1,0 +1,71 @@
+"""The in-process fleet: every node in one process on an in-memory bus, lockstep clock.
+
+Messages a node returns from tick ``k`` are delivered to the nodes whose subscriptions
+match at tick ``k + 1``, in :func:`fleet.nodes.canonical` order, exactly what the Zenoh
+transport does in lockstep; the radio's range gate, loss and latency act on the
+receiving side inside each robot node, so both transports share them.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Callable
+
+from fleet import keys, nodes
+from fleet import messages as m
+from fleet.record import Record
+from fleet.robot import initial_poses
+from fleet.scenario import Scenario
+
+
+class MemoryBus:
+    """Routes messages by topic pattern; one inbox per node."""
+
+    def __init__(self, members: list[nodes.Node]):
+        self.members = members
+        self._routes: dict[str, list[int]] = {}
+
+    def route(self, msgs: list[m.Message]) -> list[list[m.Message]]:
+        inboxes: list[list[m.Message]] = [[] for _ in self.members]
+        for msg in msgs:
+            topic = keys.topic_of(msg)
+            dest = self._routes.get(topic)
+            if dest is None:
+                dest = [i for i, n in enumerate(self.members) if any(keys.matches(p, topic) for p in n.subscriptions)]
+                self._routes[topic] = dest
+            for i in dest:
+                inboxes[i].append(msg)
+        return [nodes.canonical(b) for b in inboxes]
+
+
+def run(
+    s: Scenario,
+    seed: int,
+    on_tick: Callable[[int, list[m.Message]], None] | None = None,
+    inject: dict[int, list[m.Message]] | None = None,
+) -> tuple[Record, float]:
+    """Run a scenario to its end; return the record and the wall time in seconds.
+
+    ``inject`` maps a tick to extra messages (e.g. :class:`fleet.messages.Impair`)
+    delivered to their subscribers at that tick.
+    """
+    members = [nodes.build(kind, s, seed, i) for kind, i in nodes.fleet_specs(s)]
+    bus = MemoryBus(members)
+    init = nodes.initial_inbox(s)
+    rec = Record.empty(s, initial_poses(s, seed), init[0])
+    inboxes = bus.route(init)
+    t0 = time.perf_counter()
+    for k in range(s.ticks):
+        if inject and k in inject:
+            extra = bus.route(inject[k])
+            inboxes = [nodes.canonical(a + b) for a, b in zip(inboxes, extra)]
+        sent: list[m.Message] = []
+        for node, inbox in zip(members, inboxes):
+            sent.extend(node.tick(k, inbox))
+        rec.observe(sent)
+        if on_tick is not None:
+            on_tick(k, sent)
+        inboxes = bus.route(sent)
+    for node in members:
+        rec.observe(node.finish())
+    return rec, time.perf_counter() - t0

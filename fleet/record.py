@@ -1,0 +1,59 @@
+"""A run's recorded states, tick by tick, as arrays (the input of every metric)."""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fleet import messages as m
+from fleet.scenario import Scenario
+
+
+@dataclass
+class Record:
+    """truth[k, i] = (x, y, theta, v, w); sim[k, i] = (x_s, y_s, theta_s, v_s, w_s);
+    cmd[k, i] = (v_c, w_c, sigma_v, sigma_w); est[k, i] = (x, y, theta); target[k] = (x, y, theta, v).
+    Rows a robot never reported stay NaN (a crashed robot)."""
+
+    s: Scenario
+    truth: np.ndarray
+    sim: np.ndarray
+    cmd: np.ndarray
+    est: np.ndarray
+    target: np.ndarray
+    stats: dict[int, m.RadioStats] = field(default_factory=dict)
+
+    @classmethod
+    def empty(cls, s: Scenario, initial: list[tuple[float, float, float]], target0: m.TargetState) -> "Record":
+        T, N = s.ticks + 1, s.run.robots
+        nan = lambda *shape: np.full(shape, np.nan)  # noqa: E731
+        r = cls(s, nan(T, N, 5), nan(T, N, 5), nan(T, N, 4), nan(T, N, 3), nan(T, 4))
+        for i, (x, y, th) in enumerate(initial):
+            r.truth[0, i] = (x, y, th, 0.0, 0.0)
+            r.sim[0, i] = (x, y, th, 0.0, 0.0)
+            r.est[0, i] = (x, y, th)
+        r.target[0] = (target0.x, target0.y, target0.theta, target0.v)
+        return r
+
+    def observe(self, msgs: list[m.Message]) -> None:
+        T = self.truth.shape[0]
+        for msg in msgs:
+            if isinstance(msg, m.Truth) and msg.tick < T:
+                self.truth[msg.tick, msg.robot_id] = (msg.x, msg.y, msg.theta, msg.v, msg.w)
+            elif isinstance(msg, m.Telemetry) and msg.tick < T:
+                k, i = msg.tick, msg.robot_id
+                self.sim[k, i] = (msg.sim_x, msg.sim_y, msg.sim_theta, msg.v_s, msg.w_s)
+                self.cmd[k, i] = (msg.v_c, msg.w_c, msg.sigma_v, msg.sigma_w)
+                self.est[k, i] = (msg.est_x, msg.est_y, msg.est_theta)
+            elif isinstance(msg, m.TargetState) and msg.tick < T:
+                self.target[msg.tick] = (msg.x, msg.y, msg.theta, msg.v)
+            elif isinstance(msg, m.RadioStats):
+                old = self.stats.get(msg.robot_id)
+                if old is None or msg.tick < 0 or (old.tick >= 0 and msg.tick > old.tick):
+                    self.stats[msg.robot_id] = msg
+
+    def sha256(self) -> str:
+        """SHA-256 over every robot's true state at every tick (little-endian float64)."""
+        return hashlib.sha256(np.ascontiguousarray(self.truth, dtype="<f8").tobytes()).hexdigest()

@@ -1,0 +1,1 @@
+"""The positioning service: ceiling cameras and their fusion center (Section 4.5)."""

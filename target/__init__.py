@@ -1,0 +1,1 @@
+"""The target: another robot driving a predefined path (Section 4.5)."""

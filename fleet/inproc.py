@@ -28,7 +28,7 @@ class MemoryBus:
     def route(self, msgs: list[m.Message]) -> list[list[m.Message]]:
         inboxes: list[list[m.Message]] = [[] for _ in self.members]
         for msg in msgs:
-            topic = keys.topic_of(msg)
+            topic = m.topic_of(msg)
             dest = self._routes.get(topic)
             if dest is None:
                 dest = [i for i, n in enumerate(self.members) if any(keys.matches(p, topic) for p in n.subscriptions)]

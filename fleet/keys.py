@@ -7,58 +7,31 @@ Zenoh's chunk wildcards: ``*`` matches one chunk, ``**`` any number of chunks.
 
 from __future__ import annotations
 
-from fleet import messages as m
-
 ROOT = "fleet"
 
+# topic templates, one per message type ({robot_id} is filled from the message)
+SIM = "robot/{robot_id}/sim"
+TRUTH = "robot/{robot_id}/truth"
+TELEMETRY = "robot/{robot_id}/telemetry"
+STATS = "robot/{robot_id}/stats"
 TARGET = "target/state"
 FIXES = "positioning/fixes"
 IMPAIR = "control/impair"
 
-ROBOT_SIM = "robot/*/sim"
-ROBOT_TRUTH = "robot/*/truth"
-ROBOT_TELEMETRY = "robot/*/telemetry"
-ROBOT_STATS = "robot/*/stats"
+
+def pattern(template: str) -> str:
+    """The subscription pattern that matches every topic of a template."""
+    return template.replace("{robot_id}", "*")
+
+
+ROBOT_SIM = pattern(SIM)
+ROBOT_TRUTH = pattern(TRUTH)
+ROBOT_TELEMETRY = pattern(TELEMETRY)
+ROBOT_STATS = pattern(STATS)
 
 
 def sim(robot_id: int) -> str:
-    return f"robot/{robot_id}/sim"
-
-
-_ROBOT_TOPIC = {m.SimState: "sim", m.Truth: "truth", m.Telemetry: "telemetry", m.RadioStats: "stats"}
-_FIXED_TOPIC = {m.TargetState: TARGET, m.PoseFixes: FIXES, m.Impair: IMPAIR}
-_TYPE_OF_LEAF = {leaf: cls for cls, leaf in _ROBOT_TOPIC.items()}
-_TYPE_OF_FIXED = {topic: cls for cls, topic in _FIXED_TOPIC.items()}
-
-
-def topic_of(msg: m.Message) -> str:
-    """The topic a message is published on."""
-    leaf = _ROBOT_TOPIC.get(type(msg))
-    if leaf is not None:
-        return f"robot/{msg.robot_id}/{leaf}"
-    return _FIXED_TOPIC[type(msg)]
-
-
-def type_of(topic: str) -> tuple[type, int | None]:
-    """Expected message type of a topic and, for robot topics, the robot id the key names.
-
-    Raises ``KeyError`` for a topic the fleet does not use.
-    """
-    parts = topic.split("/")
-    if len(parts) == 3 and parts[0] == "robot" and parts[2] in _TYPE_OF_LEAF:
-        if not parts[1].isdigit():
-            raise KeyError(topic)
-        return _TYPE_OF_LEAF[parts[2]], int(parts[1])
-    return _TYPE_OF_FIXED[topic], None
-
-
-def check_sender(topic: str, msg: m.Message) -> bool:
-    """True if the message's type and sender id agree with the topic it arrived on."""
-    try:
-        tp, rid = type_of(topic)
-    except KeyError:
-        return False
-    return isinstance(msg, tp) and (rid is None or msg.robot_id == rid)
+    return SIM.format(robot_id=robot_id)
 
 
 def key(run: str, topic: str) -> str:

@@ -19,6 +19,8 @@ import typing
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+from fleet import keys
+
 VERSION = 1
 
 
@@ -26,120 +28,48 @@ class DecodeError(ValueError):
     """A payload that is not a valid message of the expected type."""
 
 
-@dataclass(frozen=True)
-class SimState:
-    """A robot's simulator state: the only robot-to-robot data (Section 4.2).
+_CODECS: dict[type, "_Codec"] = {}
+_BY_ID: dict[int, "_Codec"] = {}
+_BY_PATTERN: dict[str, type] = {}
 
-    ``emu_x``/``emu_y`` is the sender's *true* position at send time, an emulation-only
-    header the radio uses for its range gate; the receiving controller never sees it.
+
+def register(cls: type) -> type:
+    """Class decorator: give a frozen message dataclass its codec and topic.
+
+    The class needs ``TYPE`` (a unique u8) and ``TOPIC`` (a template from :mod:`fleet.keys`;
+    a ``{robot_id}`` in it is filled from the message's ``robot_id`` field). Subsystems
+    register their own messages this way, without editing this module.
     """
-
-    TYPE: ClassVar[int] = 1
-    robot_id: int
-    tick: int
-    t_s: float
-    x: float
-    y: float
-    theta: float
-    v: float
-    w: float
-    emu_x: float
-    emu_y: float
+    if cls.TYPE in _BY_ID:
+        raise TypeError(f"message type id {cls.TYPE} used twice ({_BY_ID[cls.TYPE].cls.__name__}, {cls.__name__})")
+    codec = _Codec(cls)
+    _CODECS[cls] = codec
+    _BY_ID[cls.TYPE] = codec
+    _BY_PATTERN[keys.pattern(cls.TOPIC)] = cls
+    return cls
 
 
-@dataclass(frozen=True)
-class Truth:
-    """Ground truth of one robot (emulation topic: positioning, recorder, metrics)."""
-
-    TYPE: ClassVar[int] = 2
-    robot_id: int
-    tick: int
-    t_s: float
-    x: float
-    y: float
-    theta: float
-    v: float
-    w: float
+def topic_of(msg: Any) -> str:
+    """The topic a message is published on."""
+    t = msg.TOPIC
+    return t.format(robot_id=msg.robot_id) if "{" in t else t
 
 
-@dataclass(frozen=True)
-class Telemetry:
-    """What the robot's software knows and commands, once per tick (recorder, metrics)."""
-
-    TYPE: ClassVar[int] = 3
-    robot_id: int
-    tick: int
-    t_s: float
-    sim_x: float
-    sim_y: float
-    sim_theta: float
-    v_s: float
-    w_s: float
-    est_x: float
-    est_y: float
-    est_theta: float
-    v_c: float
-    w_c: float
-    u_v: float
-    u_w: float
-    sigma_v: float
-    sigma_w: float
-    neighbours: int
-    fix_age_s: float  # age of the newest pose fix used (-1 before the first)
+def type_of(topic: str) -> type:
+    """The message type a topic carries; ``KeyError`` for a topic the fleet does not use."""
+    for pat, cls in _BY_PATTERN.items():
+        if keys.matches(pat, topic):
+            return cls
+    raise KeyError(topic)
 
 
-@dataclass(frozen=True)
-class TargetState:
-    TYPE: ClassVar[int] = 4
-    tick: int
-    t_s: float
-    x: float
-    y: float
-    theta: float
-    v: float
-    w: float
+def check_sender(topic: str, msg: Any) -> bool:
+    """True if a decoded message belongs on the topic it arrived on (type and sender id)."""
+    try:
+        return type(msg) is type_of(topic) and topic_of(msg) == topic
+    except KeyError:
+        return False
 
-
-@dataclass(frozen=True)
-class PoseFixes:
-    """The fusion center's broadcast: one pose per detected vehicle, captured at ``capture_t_s``."""
-
-    TYPE: ClassVar[int] = 5
-    tick: int
-    t_s: float
-    capture_t_s: float
-    fixes: tuple[tuple[int, float, float, float], ...]  # (robot_id, x, y, theta)
-
-
-@dataclass(frozen=True)
-class RadioStats:
-    """Cumulative radio counters of one receiving robot; latency histogram in 1 ms bins."""
-
-    TYPE: ClassVar[int] = 6
-    robot_id: int
-    tick: int
-    sent: int
-    heard: int
-    delivered: int
-    dropped_range: int
-    dropped_loss: int
-    latency_hist_ms: tuple[tuple[int, int], ...]  # (bin ms, count), sparse
-
-
-@dataclass(frozen=True)
-class Impair:
-    """Live change of the radio; a negative value leaves that setting unchanged."""
-
-    TYPE: ClassVar[int] = 7
-    loss: float = -1.0
-    burst_len: float = -1.0
-    latency_ms: float = -1.0
-    jitter_ms: float = -1.0
-    range_m: float = -1.0
-
-
-MESSAGE_TYPES: tuple[type, ...] = (SimState, Truth, Telemetry, TargetState, PoseFixes, RadioStats, Impair)
-Message = SimState | Truth | Telemetry | TargetState | PoseFixes | RadioStats | Impair
 
 _CODE = {float: "d", int: "q", bool: "?"}
 
@@ -203,9 +133,133 @@ class _Codec:
         return self.cls(*vals, recs)
 
 
-_CODECS = {cls: _Codec(cls) for cls in MESSAGE_TYPES}
-_BY_ID = {cls.TYPE: _CODECS[cls] for cls in MESSAGE_TYPES}
+@register
+@dataclass(frozen=True)
+class SimState:
+    """A robot's simulator state: the only robot-to-robot data (Section 4.2).
 
+    ``emu_x``/``emu_y`` is the sender's *true* position at send time, an emulation-only
+    header the radio uses for its range gate; the receiving controller never sees it.
+    """
+
+    TYPE: ClassVar[int] = 1
+    TOPIC: ClassVar[str] = keys.SIM
+    robot_id: int
+    tick: int
+    t_s: float
+    x: float
+    y: float
+    theta: float
+    v: float
+    w: float
+    emu_x: float
+    emu_y: float
+
+
+@register
+@dataclass(frozen=True)
+class Truth:
+    """Ground truth of one robot (emulation topic: positioning, recorder, metrics)."""
+
+    TYPE: ClassVar[int] = 2
+    TOPIC: ClassVar[str] = keys.TRUTH
+    robot_id: int
+    tick: int
+    t_s: float
+    x: float
+    y: float
+    theta: float
+    v: float
+    w: float
+
+
+@register
+@dataclass(frozen=True)
+class Telemetry:
+    """What the robot's software knows and commands, once per tick (recorder, metrics)."""
+
+    TYPE: ClassVar[int] = 3
+    TOPIC: ClassVar[str] = keys.TELEMETRY
+    robot_id: int
+    tick: int
+    t_s: float
+    sim_x: float
+    sim_y: float
+    sim_theta: float
+    v_s: float
+    w_s: float
+    est_x: float
+    est_y: float
+    est_theta: float
+    v_c: float
+    w_c: float
+    u_v: float
+    u_w: float
+    sigma_v: float
+    sigma_w: float
+    neighbours: int
+    fix_age_s: float  # age of the newest pose fix used (-1 before the first)
+
+
+@register
+@dataclass(frozen=True)
+class TargetState:
+    TYPE: ClassVar[int] = 4
+    TOPIC: ClassVar[str] = keys.TARGET
+    tick: int
+    t_s: float
+    x: float
+    y: float
+    theta: float
+    v: float
+    w: float
+
+
+@register
+@dataclass(frozen=True)
+class PoseFixes:
+    """The fusion center's broadcast: one pose per detected vehicle, captured at ``capture_t_s``."""
+
+    TYPE: ClassVar[int] = 5
+    TOPIC: ClassVar[str] = keys.FIXES
+    tick: int
+    t_s: float
+    capture_t_s: float
+    fixes: tuple[tuple[int, float, float, float], ...]  # (robot_id, x, y, theta)
+
+
+@register
+@dataclass(frozen=True)
+class RadioStats:
+    """Cumulative radio counters of one receiving robot; latency histogram in 1 ms bins."""
+
+    TYPE: ClassVar[int] = 6
+    TOPIC: ClassVar[str] = keys.STATS
+    robot_id: int
+    tick: int
+    sent: int
+    heard: int
+    delivered: int
+    dropped_range: int
+    dropped_loss: int
+    latency_hist_ms: tuple[tuple[int, int], ...]  # (bin ms, count), sparse
+
+
+@register
+@dataclass(frozen=True)
+class Impair:
+    """Live change of the radio; a negative value leaves that setting unchanged."""
+
+    TYPE: ClassVar[int] = 7
+    TOPIC: ClassVar[str] = keys.IMPAIR
+    loss: float = -1.0
+    burst_len: float = -1.0
+    latency_ms: float = -1.0
+    jitter_ms: float = -1.0
+    range_m: float = -1.0
+
+
+Message = Any  # any registered message dataclass
 
 def encode(msg: Message) -> bytes:
     return _CODECS[type(msg)].encode(msg)

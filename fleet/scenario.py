@@ -289,7 +289,7 @@ def validate(s: Scenario) -> None:
     _require(r.duration_s > 0, f"run.duration_s must be > 0, got {r.duration_s}")
     _require(0 < r.tick_s <= 1.0, f"run.tick_s must be in (0, 1], got {r.tick_s}")
     _require(1 <= r.substeps <= 1000, f"run.substeps must be in 1..1000, got {r.substeps}")
-    _require(0 <= r.transient_s < r.duration_s, "run.transient_s must be in [0, duration_s)")
+    _require(r.transient_s >= 0, "run.transient_s must be >= 0")
     _require(a.init_x_m[0] < a.init_x_m[1] and a.init_y_m[0] < a.init_y_m[1], "arena.init_x_m/init_y_m must be [low, high] with low < high")
     _require(a.body_radius_m > 0 and s.target.body_radius_m > 0, "body_radius_m must be > 0")
     _require(0 < f.r_c_m < f.r_d_m < f.r_i_m, f"need 0 < flocking.r_c_m < r_d_m < r_i_m, got {f.r_c_m}, {f.r_d_m}, {f.r_i_m}")

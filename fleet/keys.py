@@ -67,3 +67,36 @@ def _match(p: list[str], t: list[str]) -> bool:
     if not t:
         return False
     return (p[0] == "*" or p[0] == t[0]) and _match(p[1:], t[1:])
+
+
+# ----------------------------------------------------------------------------- runtime (launcher, node hosts)
+# In these templates {robot_id} is filled with a *node id* (fleet.runtime_messages.node_id).
+CLOCK_TICK = "clock/tick"  # coordinator -> every node: tick k and what was sent during tick k - 1
+CLOCK_DONE = "clock/done/{robot_id}"  # node -> coordinator: tick k finished, what it sent
+RUNTIME_REPORT = "runtime/{robot_id}/report"  # node -> launcher, once at the end
+REQUEST = "request"  # tools publish a control message at request/<topic>; the launcher forwards it
+CLOCK_DONE_ALL = pattern(CLOCK_DONE)
+RUNTIME_REPORT_ALL = pattern(RUNTIME_REPORT)
+
+
+def request_topic(topic: str) -> str:
+    """Where a tool asks the launcher to forward a control message published on ``topic``."""
+    return f"{REQUEST}/{topic}"
+
+
+def liveliness_pattern(run: str) -> str:
+    return f"{ROOT}/{run}/alive/**"
+
+
+def node_from_liveliness(run: str, key_expr: str) -> str:
+    """The node name in a liveliness key (inverse of :func:`liveliness_key`)."""
+    prefix = f"{ROOT}/{run}/alive/"
+    if not key_expr.startswith(prefix):
+        raise KeyError(key_expr)
+    return key_expr[len(prefix):]
+
+# positioning service (cameras and fusion center), see positioning/messages.py
+POSES = "positioning/poses"
+CAMERAS = "positioning/cameras"
+POSITIONING_STATS = "positioning/stats"
+CAMERA_CONTROL = "control/camera"

@@ -6,8 +6,8 @@ with z(t, x) = state_gain sin(freq t + phase) x + offset cos(freq t + phase), wh
 the thesis's z_v = sin(0.1 t) v and z_w = cos(0.1 t) (Section 4.4). ``a = 0, b = 1`` is the
 ideal integrator of Fig. 4.5(a). Each channel output saturates at its limit.
 
-Discretisation: each channel is solved exactly for inputs held over the step ``h``;
-the pose is advanced along the arc of the step's *mean* speed and turn rate, which is
+Discretisation: each channel is solved exactly for the control held over the step ``h``
+(the controller's zero-order hold) with the disturbance at the step's midpoint; the pose is advanced along the arc of the step's *mean* speed and turn rate, which is
 second-order accurate in ``h`` (``tests/test_plant.py`` measures the order).
 """
 
@@ -43,9 +43,15 @@ class Channel:
     h: float
 
     def step(self, x: float, u: float, t: float) -> tuple[float, float]:
-        """Return ``(x_next, x_mean_over_step)`` for input ``u`` held over ``[t, t+h]``."""
-        f = u + self.disturbance(t, x)
-        h, a = self.h, self.a
+        """Return ``(x_next, x_mean_over_step)`` for input ``u`` held over ``[t, t+h]``.
+
+        The disturbance is taken at the step's midpoint (time and predicted state), which
+        keeps the scheme second-order for a time- and state-dependent z(t, x).
+        """
+        h, a, d = self.h, self.a, self.disturbance
+        f = u + d(t, x)
+        if d.state_gain or d.freq_rps:
+            f = u + d(t + 0.5 * h, x + 0.5 * h * (self.b * f - a * x))
         if a * h < 1e-12:
             nxt = x + self.b * f * h
             mean = x + 0.5 * self.b * f * h

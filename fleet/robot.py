@@ -30,6 +30,7 @@ from fleet.control.l1 import L1Channel
 from fleet.control.unicycle import arc, wrap
 from fleet.plant import Channel, Disturbance, Plant, PlantState
 from fleet.scenario import ChannelSpec, Scenario
+from positioning.messages import PoseBroadcast
 
 STATS_EVERY_S = 1.0
 
@@ -114,9 +115,9 @@ class RobotNode:
         self.cs_w = self.ctrl_w.init() if self.ctrl_w else None
         self.flock = s.flocking.params()
         self.cascade = s.flocking.cascade
-        self.est_p = estimation.EstimatorParams(s.estimator.pos_gain, s.estimator.heading_gain, s.estimator.compensate_latency)
+        self.est_p = estimation.robot_params(s, robot_id, seed)
         # the robot is deployed at a surveyed pose: estimate and simulator start there (4.2)
-        self.est = estimation.init(0.0, x, y, th)
+        self.est = estimation.init(0.0, x, y, th, self.est_p)
         self.sim = (x, y, th)
         self.v_s = self.w_s = self.v_c = self.w_c = self.u_v = self.u_w = 0.0
         self.n_neighbours = 0
@@ -132,7 +133,7 @@ class RobotNode:
         self.target: m.TargetState | None = None
         self.counts = dict(sent=0, heard=0, delivered=0, dropped_range=0, dropped_loss=0)
         self.latency_hist: dict[int, int] = {}
-        self.subscriptions = (keys.ROBOT_SIM, keys.TARGET, keys.FIXES, keys.IMPAIR)
+        self.subscriptions = (keys.ROBOT_SIM, keys.TARGET, keys.FIXES, keys.POSES, keys.IMPAIR)
 
     # ------------------------------------------------------------------ emulated radio
 
@@ -170,34 +171,30 @@ class RobotNode:
                 self._hear(k, msg)
             elif isinstance(msg, m.TargetState):
                 self.target = msg
-            elif isinstance(msg, m.PoseFixes):
-                for rid, fx, fy, fth in msg.fixes:
-                    if rid == self.id:
-                        self.est = estimation.correct(self.est, msg.capture_t_s, fx, fy, fth, self.est_p)
+            elif isinstance(msg, (PoseBroadcast, m.PoseFixes)):
+                self.est = estimation.apply_fixes(self.est, msg, self.id, self.est_p)
             elif isinstance(msg, m.Impair):
                 self.radio = self.radio.updated(msg.loss, msg.burst_len, msg.latency_ms, msg.jitter_ms, msg.range_m)
         self._deliver_due(k)
         timeout = s.radio.neighbour_timeout_s
         for rid in [r for r, n in self.neighbours.items() if t0 - n.t > timeout]:
             del self.neighbours[rid]
-        # the flocking law runs once per tick on the neighbours' simulators extrapolated at
-        # constant velocity from their stamps; its inputs (v_s, w_s) are held over the tick
-        neigh = []
-        for _, n in sorted(self.neighbours.items()):
-            dt = t0 - n.t
-            neigh.append((n.x + n.v * math.cos(n.theta) * dt, n.y + n.v * math.sin(n.theta) * dt))
+        # neighbours' simulators (and the target) are extrapolated at constant velocity from
+        # their stamps; the flocking law runs every `guidance_every` onboard steps
+        nb = [(n.x, n.y, n.v * math.cos(n.theta), n.v * math.sin(n.theta), n.t) for _, n in sorted(self.neighbours.items())]
+        self.n_neighbours = len(nb)
         tgt = self.target
         if tgt is not None:
-            dt = t0 - tgt.t_s
-            txy = (tgt.x + tgt.v * math.cos(tgt.theta) * dt, tgt.y + tgt.v * math.sin(tgt.theta) * dt)
-            tv, tth = tgt.v, tgt.theta
+            tg = (tgt.x, tgt.y, tgt.v * math.cos(tgt.theta), tgt.v * math.sin(tgt.theta), tgt.t_s, tgt.v, tgt.theta)
         else:  # nothing heard yet: assume the declared start
-            txy, tv, tth = s.target.start_xy_m, s.target.speed_mps, s.target.heading_rad
-        x, y, th = self.sim if self.cascade else (self.est.x, self.est.y, self.est.th)
-        self.v_s, self.w_s = simulator.guidance(x, y, th, neigh, txy, tv, tth, self.flock)  # (4.3)
-        self.n_neighbours = len(neigh)
+            x0, y0 = s.target.start_xy_m
+            tg = (x0, y0, 0.0, 0.0, 0.0, s.target.speed_mps, s.target.heading_rad)
+        every = s.run.guidance_every
         for j in range(s.run.substeps):
-            self._step(t0 + j * self.h)
+            t = t0 + j * self.h
+            if j % every == 0:
+                self._guide(t, nb, tg)
+            self._step(t)
         out: list[m.Message] = []
         k1 = k + 1
         t1 = k1 * s.run.tick_s
@@ -223,6 +220,13 @@ class RobotNode:
         c = self.counts
         return m.RadioStats(self.id, k, c["sent"], c["heard"], c["delivered"], c["dropped_range"],
                             c["dropped_loss"], tuple(sorted(self.latency_hist.items())))
+
+    def _guide(self, t: float, nb: list[tuple[float, ...]], tg: tuple[float, ...]) -> None:
+        """Simulator inputs (v_s, w_s) from the flocking law (4.3) at time t."""
+        neigh = [(x + vx * (t - ts), y + vy * (t - ts)) for x, y, vx, vy, ts in nb]
+        txy = (tg[0] + tg[2] * (t - tg[4]), tg[1] + tg[3] * (t - tg[4]))
+        x, y, th = self.sim if self.cascade else (self.est.x, self.est.y, self.est.th)
+        self.v_s, self.w_s = simulator.guidance(x, y, th, neigh, txy, tg[5], tg[6], self.flock)
 
     def _step(self, t: float) -> None:
         """One onboard step of length h at time t: outer loop, inner loop, plant, odometry."""

@@ -42,6 +42,7 @@ class RunSpec:
     seed: int = 0
     tick_s: float = 0.05  # one control/message period
     substeps: int = 10  # onboard loops run at tick_s / substeps
+    guidance_every: int = 1  # the flocking law (4.3) runs every this many onboard steps
     transient_s: float = 5.0  # metrics of tracking error start after this
 
 
@@ -81,6 +82,7 @@ class FlockingSpec:
     speed_min_mps: float = 0.2
     speed_max_mps: float = 2.0
     turn_rate_max_rps: float = 1.0
+    stop_margin_m: float = 0.25  # safety stop within r_c + margin of a neighbour ahead
     # false: robots exchange their measured states and the guidance law drives them directly
     cascade: bool = True
 
@@ -289,6 +291,7 @@ def validate(s: Scenario) -> None:
     _require(r.duration_s > 0, f"run.duration_s must be > 0, got {r.duration_s}")
     _require(0 < r.tick_s <= 1.0, f"run.tick_s must be in (0, 1], got {r.tick_s}")
     _require(1 <= r.substeps <= 1000, f"run.substeps must be in 1..1000, got {r.substeps}")
+    _require(1 <= r.guidance_every <= r.substeps, "run.guidance_every must be in 1..substeps")
     _require(r.transient_s >= 0, "run.transient_s must be >= 0")
     _require(a.init_x_m[0] < a.init_x_m[1] and a.init_y_m[0] < a.init_y_m[1], "arena.init_x_m/init_y_m must be [low, high] with low < high")
     _require(a.body_radius_m > 0 and s.target.body_radius_m > 0, "body_radius_m must be > 0")
@@ -296,6 +299,7 @@ def validate(s: Scenario) -> None:
     _require(0 < f.R_c_m < f.R_d_m, f"need 0 < flocking.R_c_m < R_d_m, got {f.R_c_m}, {f.R_d_m}")
     for k in ("k_v", "k_omega", "k_1", "k_2", "h", "turn_rate_max_rps"):
         _require(getattr(f, k) > 0, f"flocking.{k} must be > 0, got {getattr(f, k)}")
+    _require(f.stop_margin_m >= 0, "flocking.stop_margin_m must be >= 0")
     _require(0 < f.speed_min_mps < f.speed_max_mps, "need 0 < flocking.speed_min_mps < speed_max_mps (the Kanayama lemmas need v_s > 0)")
     _require(f.speed_max_mps <= s.plant.v.limit, f"flocking.speed_max_mps ({f.speed_max_mps}) exceeds the robot's speed limit plant.v.limit ({s.plant.v.limit})")
     _require(f.turn_rate_max_rps <= s.plant.w.limit, f"flocking.turn_rate_max_rps ({f.turn_rate_max_rps}) exceeds the robot's turn-rate limit plant.w.limit ({s.plant.w.limit})")

@@ -1,56 +1,193 @@
-"""A simple positioning service: every robot's pose, at a fixed rate, noisy and late.
+"""The positioning service as a node: ceiling cameras plus their fusion center.
 
-It hears the robots' ground truth (an emulation topic), captures all of them at each
-frame time, adds Gaussian position and heading noise, and publishes the batch once the
-processing latency has elapsed. Latency is quantised to ticks; the shortest path
-(truth -> service -> robot) takes one tick.
+Each tick ``k`` the node hears every robot's ground truth at ``t_k`` (an emulation topic)
+and takes the frames its cameras capture in ``(t_{k-1}, t_k]``: a vehicle's pose at a
+capture time between two truth samples is interpolated (linear in position and in the
+wrapped heading; below 0.2 mm at the testbed's speeds and a 20 Hz tick). A camera that
+is on detects each vehicle in its tile with its detection probability, sees it through
+its own calibration error, adds the position and heading noise of that spot of the image
+(:mod:`positioning.cameras`) and, rarely, reads another vehicle's marker. The detection reaches the fusion center
+``latency_s`` after capture. At ``rate_hz`` the fusion center merges, per vehicle, the
+newest detections of overlapping cameras (:func:`positioning.fusion.fuse`) and broadcasts
+every vehicle seen since its previous broadcast, each pose stamped with its capture time.
+What the node returns from tick ``k`` arrives at ``t_{k+1}``; a detection is broadcast
+at the first tick it is ready by then, so the end-to-end delay is quantised to ticks.
+
+Faults: scheduled camera switches (``events``) act from their time on, frame by frame;
+live :class:`positioning.messages.CameraCommand` messages from the tick ``k`` they arrive
+(the frames captured in ``(t_{k-1}, t_k]`` on);
+during a service outage no frame is taken, pending detections are lost and nothing is
+broadcast.
+
+All randomness comes from one generator per camera seeded from the run seed, drawn in
+frame order and in robot-id order within a frame, so the node is a pure function of its
+inbox sequence.
 """
 
 from __future__ import annotations
-
 
 import numpy as np
 
 from fleet import keys
 from fleet import messages as m
-from fleet.control.unicycle import wrap
+from fleet.control.unicycle import arc, wrap
 from fleet.scenario import Scenario
+from positioning.cameras import Camera, calibrations, layout
+from positioning.fusion import Detection, fuse
+from positioning.messages import CameraCommand, CameraStatus, PoseBroadcast, PositioningStats
+
+EPS_S = 1e-9
 
 
 class PositioningNode:
     kind = "positioning"
     name = "positioning"
-    subscriptions = (keys.ROBOT_TRUTH,)
+    subscriptions = (keys.ROBOT_TRUTH, keys.CAMERA_CONTROL)
 
     def __init__(self, s: Scenario, seed: int = 0):
         self.s = s
-        self.rng = np.random.default_rng([seed, 0xCA3E7A])
-        tick = s.run.tick_s
-        self.frame_every = max(1, int(round(1.0 / (s.positioning.rate_hz * tick))))
-        self.delay_ticks = max(0, int(round(s.positioning.latency_s / tick)) - 1)
-        self.queue: list[tuple[int, m.PoseFixes]] = []
+        p = s.positioning
+        self.tick_s = s.run.tick_s
+        self.cams: tuple[Camera, ...] = layout(p)
+        self.rngs = [np.random.default_rng([seed, 0xCA3E7A, c.id]) for c in self.cams]
+        self.calib = calibrations(p, seed)
+        self.next_frame = [0] * len(self.cams)
+        self.on = [True] * len(self.cams)
+        self.events = sorted(p.events, key=lambda e: e.t_s)
+        self.next_event = 0
+        self.outages = tuple(sorted(p.outages_s))
+        self.every = max(1, int(round(1.0 / (p.rate_hz * self.tick_s))))
+        self.sync_tol = p.sync_tolerance_s
+        self.prev: dict[int, m.Truth] = {}
+        self.pending: list[Detection] = []
+        self.last_xy: dict[int, tuple[float, float]] = {}
+        self.status: tuple[int, bool] | None = None
+        self.counts = dict(frames=0, detections=0, missed=0, mixups=0, conflicts=0, broadcasts=0, poses_sent=0)
+
+    # ------------------------------------------------------------------ state
+
+    def down(self, t: float) -> bool:
+        """True while the whole service is stopped."""
+        return any(a <= t < b for a, b in self.outages)
+
+    def on_mask(self) -> int:
+        return sum(1 << i for i, on in enumerate(self.on) if on)
+
+    def _switch(self, camera: int, on: bool) -> None:
+        if camera < 0:
+            self.on = [on] * len(self.cams)
+        elif camera < len(self.cams):
+            self.on[camera] = on
+
+    def _events_until(self, t: float) -> None:
+        while self.next_event < len(self.events) and self.events[self.next_event].t_s <= t + EPS_S:
+            e = self.events[self.next_event]
+            self._switch(e.camera, e.on)
+            self.next_event += 1
+
+    # ------------------------------------------------------------------ cameras
+
+    def _pose_at(self, cur: m.Truth, t: float) -> tuple[float, float, float]:
+        dt = t - cur.t_s
+        if abs(dt) <= EPS_S:
+            return cur.x, cur.y, cur.theta
+        p = self.prev.get(cur.robot_id)
+        if dt > 0 or p is None or p.t_s >= cur.t_s or t < p.t_s:
+            return arc(cur.x, cur.y, cur.theta, cur.v, cur.w, dt)  # extrapolate (first tick only)
+        f = (t - p.t_s) / (cur.t_s - p.t_s)
+        return p.x + f * (cur.x - p.x), p.y + f * (cur.y - p.y), p.theta + f * wrap(cur.theta - p.theta)
+
+    def _capture(self, ci: int, t_c: float, cur: dict[int, m.Truth]) -> None:
+        cam = self.cams[ci]
+        self.counts["frames"] += 1
+        seen = []
+        for rid in sorted(cur):
+            x, y, th = self._pose_at(cur[rid], t_c)
+            if cam.sees(x, y):
+                seen.append((rid, x, y, th))
+        n = len(seen)
+        if n == 0:
+            return
+        rng = self.rngs[ci]
+        u_det = rng.random(n)
+        z = rng.standard_normal((n, 3))
+        u_mix = rng.random(n)
+        j_mix = rng.integers(0, max(n - 1, 1), n)
+        for i, (rid, x, y, th) in enumerate(seen):
+            if u_det[i] >= cam.detection_prob:
+                self.counts["missed"] += 1
+                continue
+            sp, st = cam.sigma(x, y)
+            mx, my, mth = self.calib[ci].apply(cam, x, y, th)
+            label = rid
+            if n > 1 and u_mix[i] < cam.mixup_prob:
+                j = int(j_mix[i])
+                label = seen[j + (j >= i)][0]
+                self.counts["mixups"] += 1
+            self.counts["detections"] += 1
+            self.pending.append(Detection(
+                t_c + cam.latency_s, t_c, ci, label,
+                mx + sp * float(z[i, 0]), my + sp * float(z[i, 1]), wrap(mth + st * float(z[i, 2])), sp, st,
+            ))
+
+    # ------------------------------------------------------------------ fusion center
+
+    def _broadcast(self, k1: int, t_out: float) -> PoseBroadcast:
+        ready = [d for d in self.pending if d.ready_t <= t_out + EPS_S]
+        self.pending = [d for d in self.pending if d.ready_t > t_out + EPS_S]
+        by_id: dict[int, list[Detection]] = {}
+        for d in ready:
+            by_id.setdefault(d.robot_id, []).append(d)
+        poses = []
+        for rid in sorted(by_id):
+            ds = by_id[rid]
+            newest = max(d.capture_t for d in ds)
+            group = sorted((d for d in ds if newest - d.capture_t <= self.sync_tol + EPS_S), key=lambda d: d.camera)
+            f, conflict = fuse(group, self.last_xy.get(rid))
+            self.counts["conflicts"] += conflict
+            self.last_xy[rid] = (f.x, f.y)
+            poses.append((rid, f.capture_t, f.x, f.y, f.theta, f.sigma_pos, f.sigma_theta, f.cameras))
+        self.counts["broadcasts"] += 1
+        self.counts["poses_sent"] += len(poses)
+        return PoseBroadcast(k1, t_out, tuple(poses))
+
+    # ------------------------------------------------------------------ node
 
     def tick(self, k: int, inbox: list[m.Message]) -> list[m.Message]:
-        p = self.s.positioning
-        t = k * self.s.run.tick_s
-        if k % self.frame_every == 0:
-            truths = sorted((msg for msg in inbox if isinstance(msg, m.Truth)), key=lambda r: r.robot_id)
-            if truths:
-                n = len(truths)
-                noise = self.rng.standard_normal((n, 3)) * (p.pos_noise_m, p.pos_noise_m, p.heading_noise_rad)
-                fixes = tuple(
-                    (r.robot_id, r.x + float(e[0]), r.y + float(e[1]), wrap(r.theta + float(e[2])))
-                    for r, e in zip(truths, noise)
-                )
-                self.queue.append((k + self.delay_ticks, m.PoseFixes(k, t, t, fixes)))
-        out = []
-        while self.queue and self.queue[0][0] <= k:
-            _, msg = self.queue.pop(0)
-            out.append(m.PoseFixes(k + 1, (k + 1) * self.s.run.tick_s, msg.capture_t_s, msg.fixes))
+        t_k = k * self.tick_s
+        cur: dict[int, m.Truth] = {}
+        for msg in inbox:
+            if isinstance(msg, m.Truth):
+                cur[msg.robot_id] = msg
+            elif isinstance(msg, CameraCommand):
+                self._switch(msg.camera, msg.on)
+        frames = []
+        for ci, cam in enumerate(self.cams):
+            while cam.capture_time(self.next_frame[ci]) <= t_k + EPS_S:
+                frames.append((cam.capture_time(self.next_frame[ci]), ci))
+                self.next_frame[ci] += 1
+        for t_c, ci in sorted(frames):
+            self._events_until(t_c)
+            if self.on[ci] and not self.down(t_c):
+                self._capture(ci, t_c, cur)
+        self._events_until(t_k)
+        self.prev.update(cur)
+        out: list[m.Message] = []
+        k1 = k + 1
+        t_out = k1 * self.tick_s
+        if self.down(t_k):
+            self.pending.clear()
+        status = (self.on_mask(), not self.down(t_k))
+        if status != self.status:
+            self.status = status
+            out.append(CameraStatus(k1, t_out, status[0], status[1]))
+        if k % self.every == 0 and not self.down(t_out):
+            out.append(self._broadcast(k1, t_out))
         return out
 
+    def stats(self, k: int) -> PositioningStats:
+        return PositioningStats(k, **self.counts)
+
     def finish(self) -> list[m.Message]:
-        return []
-
-
+        return [self.stats(-1)]
 

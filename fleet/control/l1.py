@@ -32,7 +32,8 @@ class L1Params:
 class L1State(NamedTuple):
     v_hat: float = 0.0
     sigma_hat: float = 0.0
-    u: float = 0.0  # output of C(s), i.e. the control applied over the next step
+    u: float = 0.0  # output of C(s): the control applied over the step that follows
+    v: float = 0.0  # measurement at the start of that step
 
 
 @dataclass(frozen=True)
@@ -59,20 +60,25 @@ class L1Channel:
         return cls(p, h, tuple(map(float, phi.ravel())), tuple(map(float, gam.ravel())), math.exp(-p.c * h))
 
     def step(self, s: L1State, v: float, v_c: float) -> tuple[float, L1State]:
-        """Apply ``u`` over the next step and advance predictor, adaptation and filter."""
+        """Take the new measurement ``v``, return the control to apply over the next step.
+
+        The predictor and adaptation law are advanced over the step just ended with the
+        input that was applied (``s.u``) and the mean of the measurements at its ends;
+        the filter then takes the new estimate, so the measurement reaches the control
+        in the same step (no extra sample of delay in the fast adaptation loop).
+        """
         p00, p01, p10, p11 = self.phi
         g00, g01, g10, g11 = self.gam
-        u = s.u
-        v_hat = p00 * s.v_hat + p01 * s.sigma_hat + g00 * u + g01 * v
-        sig = p10 * s.v_hat + p11 * s.sigma_hat + g10 * u + g11 * v
+        vm = 0.5 * (s.v + v)
+        v_hat = p00 * s.v_hat + p01 * s.sigma_hat + g00 * s.u + g01 * vm       # (4.12)
+        sig = p10 * s.v_hat + p11 * s.sigma_hat + g10 * s.u + g11 * vm         # (4.13)
         sb = self.params.sigma_bound
-        sig = min(max(sig, -sb), sb)  # Proj(sigma_hat, -v_tilde)                     (4.13)
-        # u(s) = C(s) (v_c(s) - sigma_hat(s))                                         (4.14)
-        u_next = self.c_decay * u + (1.0 - self.c_decay) * (v_c - s.sigma_hat)
-        return u, L1State(v_hat, sig, u_next)
+        sig = min(max(sig, -sb), sb)  # Proj(sigma_hat, -v_tilde): stay within |sigma| <= sigma_b
+        u = self.c_decay * s.u + (1.0 - self.c_decay) * (v_c - sig)            # (4.14)
+        return u, L1State(v_hat, sig, u, v)
 
-    def init(self) -> L1State:
-        return L1State()
+    def init(self, v: float = 0.0) -> L1State:
+        return L1State(v=v)
 
 
 # ----------------------------------------------------------------------------- design checks

@@ -30,6 +30,7 @@ class FlockingParams:
     speed_min_mps: float
     speed_max_mps: float
     turn_rate_max_rps: float
+    stop_margin_m: float = 0.0
 
 
 def guidance(
@@ -50,7 +51,8 @@ def guidance(
     The target's heading th_t in v_d follows the prose of Section 4.2 (the extracted
     formula shows th_s). ``v_s`` is bounded to ``[speed_min, speed_max]`` (positive: the
     Kanayama lemmas need v_s bounded away from 0) and ``w_s`` to the turn-rate bound, so
-    the simulator never asks for more than the robot can deliver.
+    the simulator never asks for more than the robot can deliver; the one exception is
+    the safety stop (:func:`_heading_into`), which sets v_s = 0.
     """
     gx, gy, _ = potentials.gradient(
         x, y, neighbours, target_xy, p.r_c_m, p.r_d_m, p.r_i_m, p.h, p.R_c_m, p.R_d_m
@@ -63,4 +65,25 @@ def guidance(
     w_s = -p.k_omega * wrap(th - th_d)
     v_s = min(max(v_s, p.speed_min_mps), p.speed_max_mps)
     w_s = min(max(w_s, -p.turn_rate_max_rps), p.turn_rate_max_rps)
+    if _heading_into(x, y, c, s, neighbours, p.r_c_m + p.stop_margin_m) or _heading_into(
+        x, y, c, s, [target_xy], p.R_c_m + p.stop_margin_m
+    ):
+        v_s = 0.0
     return v_s, w_s
+
+
+def _heading_into(x: float, y: float, c: float, s: float, points: list[tuple[float, float]], radius: float) -> bool:
+    """True if a point lies within ``radius`` and ahead of the heading ``(c, s)``.
+
+    The safety stop: the barrier of (4.5)/(4.6) keeps simulators apart in continuous time
+    with exact neighbour states, but v_s >= speed_min cannot brake to zero, and a
+    neighbour's state is up to a radio period old. Within ``r_c + stop_margin`` of a
+    neighbour (or ``R_c + stop_margin`` of the target) ahead of it, the simulator stops
+    and only turns (w_s still steers it away along -grad V).
+    """
+    r2 = radius * radius
+    for nx, ny in points:
+        dx, dy = nx - x, ny - y
+        if dx * dx + dy * dy < r2 and dx * c + dy * s > 0.0:
+            return True
+    return False

@@ -1,0 +1,735 @@
+"""The launcher: every node in its own OS process over Zenoh (``python launch.py [SCENARIO]``).
+
+One launcher process is the fabric and the conductor of a run:
+
+* it opens the run's Zenoh **router** on ``tcp/127.0.0.1:<free port>`` (or ``--listen``) and
+  writes ``run.json`` and ``scenario.json`` into the run directory;
+* it starts one ``python -m fleet.process`` per node (target, positioning, each robot, and
+  the recorder unless ``--no-record``), each a client of the router, in its own process
+  group, logging to ``<run-dir>/<node>.log``; children die with it (parent-death signal);
+* it runs the **clock** (:mod:`fleet.clock`): the lockstep barrier, or the realtime epoch;
+* it **supervises**: a node whose liveliness token vanishes or whose process exits before
+  the end is dropped from the barrier and reported; the others carry on;
+* it **collects** truth, telemetry, target and radio statistics into a
+  :class:`fleet.record.Record` (waiting, at the end, until the nodes' totals say it has
+  everything) and prints the summary; SIGINT/SIGTERM end the run early, still with a summary
+  of the ticks completed, and exit 0;
+* it forwards live control messages from tools (``fleet impair``) into the clock.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import os
+import secrets
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+log = logging.getLogger("fleet.launcher")
+
+STARTUP_S_PER_NODE = 3.0  # allowed start-up time per node (Python + numpy + scipy imports)
+COLLECT_TIMEOUT_S = 15.0  # end of run: wait this long for the nodes' last messages
+EXIT_TIMEOUT_S = 5.0  # then this long for the processes to exit before SIGTERM, then SIGKILL
+RECORDER_EXIT_TIMEOUT_S = 60.0  # the recorder may still be flushing its recording
+STALL_S = 120.0  # lockstep: no tick completed for this long means something is wrong: stop
+PROGRESS_S = 0.5
+
+
+def _usage(msg: str) -> Exception:
+    from fleet.cli import UsageError
+
+    return UsageError(msg)
+
+
+# ----------------------------------------------------------------------------- children
+
+
+@dataclass
+class Child:
+    kind: str
+    index: int
+    nid: int
+    name: str
+    log_path: Path
+    popen: Any = None  # subprocess.Popen or Forked
+    ready: bool = False
+    finished: bool = False  # sent its final Done
+    crashed: bool = False
+    exit_code: int | None = None
+    exited_at: float | None = None
+    gone_at: float | None = None  # its liveliness token vanished
+
+    @property
+    def in_barrier(self) -> bool:
+        return self.kind != "recorder"
+
+
+def _log_name(name: str) -> str:
+    return name.replace("/", "-") + ".log"
+
+
+class Forked:
+    """A child forked from the launcher, with the part of ``Popen``'s interface we use."""
+
+    def __init__(self, pid: int):
+        self.pid = pid
+        self.returncode: int | None = None
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            try:
+                pid, status = os.waitpid(self.pid, os.WNOHANG)
+            except ChildProcessError:
+                self.returncode = -1
+                return self.returncode
+            if pid != 0:
+                self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while self.poll() is None:
+            if deadline is not None and time.monotonic() >= deadline:
+                raise subprocess.TimeoutExpired(f"pid {self.pid}", timeout or 0.0)
+            time.sleep(0.01)
+        return self.returncode  # type: ignore[return-value]
+
+    def send_signal(self, sig: int) -> None:
+        if self.poll() is None:
+            os.kill(self.pid, sig)
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
+
+
+def spawn(child: Child, run_dir: Path, s: Any, method: str) -> None:
+    """Start a node process in its own process group, logging to its file.
+
+    ``fork`` (default): fork the launcher, which has every module imported and the scenario
+    validated, *before* it opens any Zenoh session (a fork after ``zenoh.open`` hangs);
+    the child then builds its node and connects. ``exec``: a fresh interpreter
+    (``python -m fleet.process``) that imports and validates everything itself, ~2 s of
+    CPU per process on this machine.
+    """
+    if method == "exec":
+        cmd = [sys.executable, "-m", "fleet.process", "--run-dir", str(run_dir), "--kind", child.kind,
+               "--index", str(child.index), "--parent-pid", str(os.getpid())]
+        with open(child.log_path, "ab") as logf:
+            child.popen = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=logf, stderr=subprocess.STDOUT,
+                                           process_group=0, close_fds=True)
+        return
+    from fleet import process
+
+    sys.stdout.flush()
+    sys.stderr.flush()
+    parent = os.getpid()
+    pid = os.fork()
+    if pid == 0:  # the child: never returns
+        process.run_forked(run_dir, child.kind, child.index, parent, child.log_path, s)
+    child.popen = Forked(pid)  # type: ignore[assignment]
+
+
+def stop_children(children: list[Child], timeout_s: float, recorder_timeout_s: float) -> None:
+    """Wait for the children to exit, then SIGTERM, then SIGKILL; reap every one."""
+    def wait_all(deadline_of: Any) -> None:
+        for c in children:
+            if c.popen is None or c.popen.returncode is not None:
+                continue
+            try:
+                c.popen.wait(timeout=max(0.0, deadline_of(c) - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+
+    t0 = time.monotonic()
+    wait_all(lambda c: t0 + (recorder_timeout_s if c.kind == "recorder" else timeout_s))
+    for sig, grace in ((signal.SIGTERM, 3.0), (signal.SIGKILL, 5.0)):
+        alive = [c for c in children if c.popen is not None and c.popen.poll() is None]
+        if not alive:
+            break
+        for c in alive:
+            log.warning("%s did not exit; sending %s", c.name, sig.name)
+            try:
+                c.popen.send_signal(sig)  # type: ignore[union-attr]
+            except ProcessLookupError:
+                pass
+        t1 = time.monotonic()
+        wait_all(lambda c: t1 + grace)
+    for c in children:
+        if c.popen is not None:
+            c.exit_code = c.popen.poll()
+
+
+# ----------------------------------------------------------------------------- progress
+
+
+class Progress:
+    """One status line on stderr: sim time, real-time factor, live robots, messages/s."""
+
+    def __init__(self, stream: TextIO, total_s: float):
+        self.stream, self.total_s = stream, total_s
+        self.tty = stream.isatty()
+        self.last = 0.0
+        self.last_line = 0.0
+        self.last_msgs = 0
+        self.last_t = time.monotonic()
+        self.shown = False
+
+    def update(self, sim_s: float, wall_s: float, robots: int, of: int, msgs: int, force: bool = False) -> None:
+        now = time.monotonic()
+        if not force and now - self.last < PROGRESS_S:
+            return
+        rate = (msgs - self.last_msgs) / max(now - self.last_t, 1e-9)
+        self.last, self.last_t, self.last_msgs = now, now, msgs
+        rtf = sim_s / wall_s if wall_s > 0 else 0.0
+        line = f"t {sim_s:7.2f}/{self.total_s:g} s  RTF {rtf:5.2f}  robots {robots}/{of}  {rate:8.0f} msg/s"
+        if self.tty:
+            self.stream.write("\r" + line + "\x1b[K")
+            self.shown = True
+        elif force or now - self.last_line >= 5.0:  # a log file: a line every few seconds
+            self.stream.write(line + "\n")
+            self.last_line = now
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.tty and self.shown:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+# ----------------------------------------------------------------------------- the run
+
+
+def _run_dir(s: Any, out: Path | None) -> Path:
+    if out is not None:
+        path = out
+    else:
+        base = Path("runs") / f"{s.name or 'run'}-{time.strftime('%Y%m%d-%H%M%S')}"
+        path, n = base, 1
+        while path.exists():
+            n += 1
+            path = base.with_name(f"{base.name}-{n}")
+    path.mkdir(parents=True, exist_ok=True)
+    return path.resolve()
+
+
+@dataclass
+class _Stats:
+    reports: dict[int, Any] = field(default_factory=dict)  # node id -> NodeReport
+    finals: dict[int, Any] = field(default_factory=dict)  # node id -> final Done
+
+
+class Launcher:
+    """One run of a scenario over Zenoh; :meth:`execute` returns the exit code."""
+
+    def __init__(self, s: Any, args: argparse.Namespace):
+        from fleet import nodes
+        from fleet.runtime_messages import node_id
+
+        self.s, self.args = s, args
+        self.seed = s.run.seed
+        self.clock = args.clock
+        self.rate = float(args.rate)
+        self.run_dir = _run_dir(s, args.out)
+        self.run_id = f"{(s.name or 'run').replace('/', '-')}-{secrets.token_hex(4)}"
+        for ch in "*$#?/ ":
+            self.run_id = self.run_id.replace(ch, "-")
+        self.endpoints = list(args.listen) or [_free_endpoint()]
+        specs = nodes.fleet_specs(s)
+        if not args.no_record and _recorder_available():
+            specs = specs + [("recorder", 0)]
+        elif not args.no_record:
+            print("warning: fleet.recorder is not available; running without a recording", file=sys.stderr)
+        self.children: list[Child] = []
+        for kind, index in specs:
+            nid = node_id(kind, index)
+            name = "recorder" if kind == "recorder" else _node_name(kind, index)
+            self.children.append(Child(kind, index, nid, name, self.run_dir / _log_name(name)))
+        self.by_name = {c.name: c for c in self.children}
+        self.by_nid = {c.nid: c for c in self.children}
+        self.signals = 0
+        self.t_launch = time.monotonic()
+        self.t_first: float | None = None
+        self.t_end: float | None = None
+        self.stats = _Stats()
+        self.interrupted = False
+        self.stalled = False
+
+    # -------------------------------------------------------------- files
+
+    def write_files(self) -> None:
+        from fleet import scenario as sc
+
+        (self.run_dir / "scenario.json").write_text(json.dumps(sc.to_dict(self.s), indent=1) + "\n")
+        self.write_run_json()
+
+    def write_run_json(self) -> None:
+        info = {
+            "run": self.run_id, "endpoint": self.endpoints[0], "clock": self.clock, "rate": self.rate,
+            "seed": self.seed, "scenario": self.s.name, "launcher_pid": os.getpid(),
+            "viewer": bool(self.args.viewer), "rerun_url": self.args.rerun_url,
+            "children": {c.name: c.popen.pid for c in self.children if c.popen is not None},
+        }
+        tmp = self.run_dir / "run.json.tmp"
+        tmp.write_text(json.dumps(info, indent=1) + "\n")
+        tmp.replace(self.run_dir / "run.json")
+
+    # -------------------------------------------------------------- signals
+
+    def _on_signal(self, signum: int, frame: Any) -> None:
+        self.signals += 1
+        self.interrupted = True
+        if self.signals >= 2:  # impatient: kill the children now, still summarise
+            for c in self.children:
+                if c.popen is not None and c.popen.poll() is None:
+                    c.popen.kill()
+
+    # -------------------------------------------------------------- main
+
+    def execute(self) -> int:
+        from fleet import keys, transport
+        from fleet.record import Record
+        from fleet.robot import initial_poses
+        from fleet import nodes
+
+        self.write_files()
+        self.rec = Record.empty(self.s, initial_poses(self.s, self.seed), nodes.initial_inbox(self.s)[0])
+        self.progress = Progress(sys.stderr, self.s.run.duration_s)
+        self.collect = (keys.ROBOT_TRUTH, keys.ROBOT_TELEMETRY, keys.TARGET, keys.ROBOT_STATS, keys.RUNTIME_REPORT_ALL)
+        print(f"run {self.run_id}: {len(self.children)} processes, router {self.endpoints[0]}, "
+              f"{self.clock} clock, logs in {self.run_dir}", file=sys.stderr)
+        method = os.environ.get("FLEET_SPAWN", "fork")
+        if method not in ("fork", "exec"):
+            raise _usage(f"FLEET_SPAWN must be 'fork' or 'exec', got '{method}'")
+        if method == "fork":
+            _preload()
+        old = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            try:
+                for c in self.children:  # before the router opens: no fork after zenoh.open
+                    if self.interrupted:
+                        break
+                    spawn(c, self.run_dir, self.s, method)
+                self.write_run_json()
+                with transport.open_session(transport.router_config(self.endpoints)) as session:
+                    self.bus = bus = transport.Bus(session, self.run_id)
+                    for pat in (keys.CLOCK_DONE_ALL, *self.collect):
+                        bus.subscribe(pat)
+                    bus.accept_requests()
+                    bus.watch_liveliness()
+                    try:
+                        if self.wait_ready():
+                            self.lockstep() if self.clock == "lockstep" else self.realtime()
+                        self.collect_rest()
+                    finally:
+                        stop_children(self.children, EXIT_TIMEOUT_S, RECORDER_EXIT_TIMEOUT_S)
+                        self.progress.close()
+            finally:
+                stop_children(self.children, 0.0, 0.0)  # only if the router never opened
+        finally:
+            for sig, h in old.items():
+                signal.signal(sig, h)
+        return self.summarise()
+
+    # -------------------------------------------------------------- events
+
+    def pump(self, timeout_s: float) -> list[Any]:
+        """Handle what arrived: data into the record, presence, reports; return the rest."""
+        from fleet.runtime_messages import Done, NodeReport
+        from fleet.transport import Presence, Received, Request
+
+        rest = []
+        for item in self.bus.poll(timeout_s):
+            if isinstance(item, Received):
+                msg = item.msg
+                if isinstance(msg, Done):
+                    if msg.final:
+                        self.stats.finals[msg.node] = msg
+                        c = self.by_nid.get(msg.node)
+                        if c is not None:
+                            c.finished = True
+                    rest.append(msg)
+                elif isinstance(msg, NodeReport):
+                    self.stats.reports[msg.node] = msg
+                else:
+                    self.rec.observe([msg])
+            elif isinstance(item, Presence):
+                c = self.by_name.get(item.name)
+                if c is None:
+                    continue
+                if item.alive:
+                    c.ready = True
+                elif not c.finished and not c.crashed and c.gone_at is None:
+                    # the token may overtake the node's final Done: supervise() decides later
+                    # whether it crashed; the barrier stops waiting for it now
+                    c.gone_at = time.monotonic()
+                    rest.append(c)
+            elif isinstance(item, Request):
+                rest.append(item)
+        return rest
+
+    def crash(self, c: Child, why: str) -> None:
+        c.crashed = True
+        rc = c.popen.poll() if c.popen is not None else None
+        print(f"\n{c.name} died ({why}{'' if rc is None else f', exit code {rc}'}); the others carry on",
+              file=sys.stderr)
+
+    def supervise(self) -> list[Child]:
+        """Children that died before sending their final Done (newly crashed): the process
+        exited with an error, or it exited or its liveliness token vanished and no final
+        Done followed within a grace period (the token may overtake the Done)."""
+        out = []
+        now = time.monotonic()
+        for c in self.children:
+            if c.popen is None or c.crashed or c.finished:
+                continue
+            rc = c.popen.poll()
+            if rc is not None and c.exited_at is None:
+                c.exited_at = now
+            gone = min(t for t in (c.exited_at, c.gone_at, math.inf) if t is not None)
+            if (rc is not None and rc != 0) or now - gone > 2.0:
+                self.crash(c, "process exited" if rc is not None else "its liveliness token vanished")
+                out.append(c)
+        return out
+
+    def wait_ready(self) -> bool:
+        deadline = time.monotonic() + 30.0 + STARTUP_S_PER_NODE * len(self.children)
+        last_check = 0.0
+        while not self.interrupted:
+            self.pump(0.1)
+            if time.monotonic() - last_check > 0.2:
+                self.supervise()
+                last_check = time.monotonic()
+            waiting = [c for c in self.children if not c.ready and not c.crashed]
+            if not waiting:
+                return True
+            if time.monotonic() > deadline:
+                print(f"error: {len(waiting)} nodes did not start in time (e.g. {waiting[0].name}; see its log)", file=sys.stderr)
+                self.stalled = True
+                return False
+        return False
+
+    def live_robots(self) -> int:
+        return sum(1 for c in self.children if c.kind == "robot" and not c.crashed)
+
+    # -------------------------------------------------------------- lockstep
+
+    def publish_step(self, step: Any) -> None:
+        k = step.tick.tick
+        for msg in step.controls:
+            self.bus.publish(msg, k - 1)
+            print(f"\nforwarded {type(msg).__name__} at tick {k}: {msg}", file=sys.stderr)
+        self.bus.publish(step.tick)
+
+    def lockstep(self) -> None:
+        from fleet.clock import Lockstep
+        from fleet.runtime_messages import Done
+        from fleet.transport import Request
+
+        members = {c.nid for c in self.children if c.in_barrier and not c.crashed}
+        ls = self.ls = Lockstep(self.s.ticks, members, self.s.run.tick_s)
+        self.t_first = time.monotonic()
+        self.publish_step(ls.start())
+        last_k, last_change, last_sup = 0, time.monotonic(), 0.0
+        stop_deadline = math.inf
+        while not ls.finished:
+            steps = []
+            for item in self.pump(0.05):
+                if isinstance(item, Done):
+                    steps.append(ls.on_done(item))
+                elif isinstance(item, Child):
+                    steps.append(ls.drop(item.nid))
+                elif isinstance(item, Request):
+                    ls.request(item.msg, item.at_s)
+            now = time.monotonic()
+            if now - last_sup > 0.2:
+                steps.extend(ls.drop(c.nid) for c in self.supervise())
+                last_sup = now
+            if self.interrupted and not ls.stopping:
+                steps.append(ls.stop())
+                stop_deadline = now + 2.0
+            if now > stop_deadline:
+                steps.append(ls.cut())
+            if ls.k != last_k:
+                last_k, last_change = ls.k, now
+            elif now - last_change > STALL_S:
+                print(f"\nerror: lockstep tick {ls.k} made no progress for {STALL_S:.0f} s; stopping", file=sys.stderr)
+                self.stalled = True
+                steps.append(ls.cut())
+            for step in steps:
+                if step is not None:
+                    if step.tick.final:
+                        self.t_end = time.monotonic()
+                    self.publish_step(step)
+            self.progress.update(ls.completed * self.s.run.tick_s, now - self.t_first, self.live_robots(),
+                                 self.s.run.robots, ls.published)
+        self.progress.update(ls.completed * self.s.run.tick_s, (self.t_end or now) - self.t_first,
+                             self.live_robots(), self.s.run.robots, ls.published, force=True)
+        self.completed = ls.completed
+        self.forwarded = ls.forwarded
+
+    # -------------------------------------------------------------- realtime
+
+    def realtime(self) -> None:
+        from fleet.clock import Realtime
+        from fleet.runtime_messages import Done, Tick
+        from fleet.transport import Request
+
+        n = len(self.children)
+        epoch = time.time() + 0.2 + 0.005 * n
+        rt = Realtime(epoch, self.s.run.tick_s, self.rate)
+        self.bus.publish(Tick(0, False, epoch, self.rate, ()))
+        self.t_first = time.monotonic() + (epoch - time.time())
+        queued: list[tuple[float, Any]] = []
+        self.forwarded = []
+        last_tick: dict[int, int] = {}
+        published = 0
+        last_sup = 0.0
+        final_sent = False
+        deadline = None
+        while True:
+            for item in self.pump(0.05):
+                if isinstance(item, Done):
+                    last_tick[item.node] = item.tick + (0 if item.final else 1)
+                    if not item.final:
+                        published += sum(c for _, _, c in item.counts)
+                elif isinstance(item, Request):
+                    queued.append((-math.inf if item.at_s is None else item.at_s, item.msg))
+            now = time.monotonic()
+            if now - last_sup > 0.2:
+                self.supervise()
+                last_sup = now
+            k_now = rt.tick_at(time.time())
+            for q in [q for q in queued if q[0] <= max(k_now, 0) * self.s.run.tick_s + 1e-9]:
+                queued.remove(q)
+                self.bus.publish(q[1], -1)  # delivered at each node's next tick
+                self.forwarded.append((max(k_now + 1, 0), q[1]))
+                print(f"\nforwarded {type(q[1]).__name__} at about tick {max(k_now + 1, 0)}: {q[1]}", file=sys.stderr)
+            barrier = [c for c in self.children if c.in_barrier and not c.crashed]
+            if all(c.finished for c in barrier):
+                break
+            if self.interrupted and not final_sent:
+                self.bus.publish(Tick(max(k_now, 0), True, epoch, self.rate, ()))
+                final_sent = True
+                deadline = now + COLLECT_TIMEOUT_S
+            if deadline is not None and now > deadline:
+                break
+            done_ticks = [last_tick.get(c.nid, 0) for c in barrier]
+            sim_s = min(done_ticks, default=0) * self.s.run.tick_s
+            self.progress.update(sim_s, time.time() - epoch, self.live_robots(), self.s.run.robots, published)
+        self.t_end = time.monotonic()
+        barrier = [c for c in self.children if c.in_barrier and not c.crashed]
+        self.completed = min((last_tick.get(c.nid, 0) for c in barrier), default=0)
+        self.progress.update(self.completed * self.s.run.tick_s, self.t_end - self.t_first, self.live_robots(),
+                             self.s.run.robots, published, force=True)
+        self.rt = rt
+
+    # -------------------------------------------------------------- the end
+
+    def complete_collection(self) -> bool:
+        """Every message the finished nodes' totals promise on a collected topic is here."""
+        from fleet import keys
+        from fleet.runtime_messages import manifest_topic
+
+        want: Counter[str] = Counter()
+        for d in self.stats.finals.values():
+            for t, r, n in d.counts:
+                topic = manifest_topic(t, r)
+                if any(keys.matches(p, topic) for p in self.collect):
+                    want[topic] += n
+        return all(self.bus.received[t] >= n for t, n in want.items())
+
+    def collect_rest(self) -> None:
+        deadline = time.monotonic() + COLLECT_TIMEOUT_S
+        while time.monotonic() < deadline and self.signals < 2:
+            self.pump(0.05)
+            self.supervise()
+            expected = [c for c in self.children if c.in_barrier and not c.crashed]
+            if all(c.finished for c in expected) and self.complete_collection() and \
+                    all(c.nid in self.stats.reports for c in expected):
+                return
+        missing = [c.name for c in self.children if c.in_barrier and not c.crashed and not c.finished]
+        if missing:
+            print(f"\nwarning: no final report from {', '.join(missing[:5])}{' ...' if len(missing) > 5 else ''}", file=sys.stderr)
+        elif not self.complete_collection():
+            print("\nwarning: some telemetry did not arrive before the summary", file=sys.stderr)
+
+    def summarise(self) -> int:
+        import dataclasses
+
+        from fleet import report
+        from fleet.record import Record
+
+        completed = getattr(self, "completed", 0)
+        s, T = self.s, self.s.ticks
+        rec = self.rec
+        if completed < T:
+            s2 = dataclasses.replace(s, run=dataclasses.replace(s.run, duration_s=completed * s.run.tick_s))
+            n = completed + 1
+            rec = Record(s2, rec.truth[:n], rec.sim[:n], rec.cmd[:n], rec.est[:n], rec.target[:n], rec.stats)
+        wall = (self.t_end or time.monotonic()) - (self.t_first or time.monotonic())
+        summ = report.summary(rec, transport="zenoh", clock=self.clock, seed=self.seed, wall_s=wall, extra=self.extra(completed))
+        print(report.table(summ))
+        report.write_json(summ, self.run_dir / "summary.json")
+        if self.args.summary_json:
+            report.write_json(summ, self.args.summary_json)
+        return 0
+
+    def extra(self, completed: int) -> dict[str, Any]:
+        import resource
+
+        reps = self.stats.reports
+        robots = [r for nid, r in reps.items() if self.by_nid.get(nid) is not None and self.by_nid[nid].kind == "robot"]
+        crashed = [c for c in self.children if c.crashed]
+        ru = resource.getrusage(resource.RUSAGE_SELF)
+        ticks_run = sum(r.ticks for r in reps.values())
+        misses = sum(r.deadline_misses for r in reps.values())
+        mean = lambda xs: float(sum(xs) / len(xs)) if xs else math.nan  # noqa: E731
+        out: dict[str, Any] = {
+            "ticks_completed": completed,
+            "interrupted": self.interrupted or self.stalled,
+            "processes": len(self.children),
+            "robots_crashed": sum(1 for c in crashed if c.kind == "robot"),
+            "crashed_nodes": ",".join(c.name for c in crashed),
+            "malformed_dropped": sum(r.malformed for r in reps.values()) + (self.bus.malformed if hasattr(self, "bus") else 0),
+            "messages_published": sum(n for d in self.stats.finals.values() for _, _, n in d.counts),
+            "live_changes": len(getattr(self, "forwarded", [])),
+            "live_change_ticks": ",".join(str(k) for k, _ in getattr(self, "forwarded", [])),
+            "time_to_first_tick_s": (self.t_first - self.t_launch) if self.t_first else math.nan,
+            "deadline_misses": misses,
+            "deadline_miss_rate": misses / ticks_run if ticks_run else 0.0,
+            "max_lateness_ms": max((r.max_lateness_ms for r in reps.values()), default=0.0),
+            "cpu_s_total": sum(r.cpu_s for r in reps.values()) + ru.ru_utime + ru.ru_stime,
+            "cpu_s_launcher": ru.ru_utime + ru.ru_stime,
+            "cpu_s_robot_mean": mean([r.cpu_s for r in robots]),
+            "cpu_s_robot_max": max((r.cpu_s for r in robots), default=math.nan),
+            "rss_mb_robot_mean": mean([r.rss_mb for r in robots]),
+            "rss_mb_max": max((r.rss_mb for r in reps.values()), default=math.nan),
+            "rss_mb_launcher": ru.ru_maxrss / 1024.0,
+            "startup_s_max": max((r.startup_s for r in reps.values()), default=math.nan),
+            "run_dir": str(self.run_dir),
+        }
+        if self.clock == "realtime":
+            out["rate"] = self.rate
+            out["achieved_rate"] = (completed * self.s.run.tick_s) / ((self.t_end or 0) - (self.t_first or 0)) \
+                if self.t_end and self.t_first and self.t_end > self.t_first else math.nan
+        return out
+
+
+def _node_name(kind: str, index: int) -> str:
+    from fleet.runtime_messages import node_id, node_name
+
+    return node_name(node_id(kind, index))
+
+
+def _free_endpoint() -> str:
+    from fleet.transport import free_endpoint
+
+    return free_endpoint()
+
+
+def _preload() -> None:
+    """Import what every node needs, once, so that forked children start at once."""
+    import fleet.process  # noqa: F401
+    import fleet.robot  # noqa: F401
+    import positioning.service  # noqa: F401
+    import target.node  # noqa: F401
+
+
+def _recorder_available() -> bool:
+    import importlib.util
+
+    try:
+        return importlib.util.find_spec("fleet.recorder") is not None
+    except (ImportError, ValueError):
+        return False
+
+
+def main(s: Any, args: argparse.Namespace) -> int:
+    """``fleet run`` with ``--transport zenoh``: run the scenario, print the summary, return 0."""
+    if args.connect or args.robot_ids:
+        raise _usage("--connect/--robot-ids (a fleet split across hosts) are not supported yet")
+    if args.rate is not None and not args.rate > 0:
+        raise _usage(f"--rate must be > 0, got {args.rate}")
+    if not logging.getLogger().handlers:
+        logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    return Launcher(s, args).execute()
+
+
+# ----------------------------------------------------------------------------- fleet impair
+
+
+def _find_run(args: argparse.Namespace) -> tuple[str, str]:
+    """(endpoint, run id) of the run to talk to."""
+    if args.connect and args.run:
+        return args.connect, args.run
+    if args.run_dir is not None:
+        candidates = [Path(args.run_dir) / "run.json"]
+    else:
+        candidates = sorted(Path("runs").glob("*/run.json"), key=lambda p: p.stat().st_mtime, reverse=True)
+    for path in candidates:
+        try:
+            info = json.loads(path.read_text())
+            pid = int(info["launcher_pid"])
+            os.kill(pid, 0)
+        except (OSError, ValueError, KeyError):
+            continue
+        return args.connect or info["endpoint"], args.run or info["run"]
+    where = args.run_dir or "runs/"
+    raise _usage(f"no running fleet found in {where} (give --run-dir DIR, or --connect ENDPOINT and --run ID)")
+
+
+def _number(lo: float, hi: float | None = None, hi_open: bool = False) -> Any:
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a number: '{text}'") from None
+        ok = math.isfinite(v) and v >= lo and (hi is None or (v < hi if hi_open else v <= hi))
+        if not ok:
+            rng = f">= {lo:g}" if hi is None else f"in [{lo:g}, {hi:g}{')' if hi_open else ']'}"
+            raise argparse.ArgumentTypeError(f"must be {rng}: '{text}'")
+        return v
+    return parse
+
+
+def cmd_impair(args: argparse.Namespace) -> int:
+    from fleet import messages as m
+    from fleet import transport
+
+    vals = {k: getattr(args, k) for k in ("loss", "burst_len", "latency_ms", "jitter_ms", "range_m")}
+    if all(v is None for v in vals.values()):
+        raise _usage("fleet impair: nothing to change (give --loss, --burst-len, --latency-ms, --jitter-ms or --range-m)")
+    msg = m.Impair(**{k: (-1.0 if v is None else v) for k, v in vals.items()})
+    endpoint, run = _find_run(args)
+    try:
+        transport.send_control(msg, connect=endpoint, run=run, at_s=args.at_s)
+    except Exception as exc:  # zenoh.ZError: the router is gone
+        raise _usage(f"fleet impair: cannot reach {endpoint}: {exc}") from None
+    when = "at the next tick" if args.at_s is None else f"at t = {args.at_s:g} s"
+    print(f"sent to run {run} ({endpoint}), applied {when}: " +
+          ", ".join(f"{k}={v:g}" for k, v in vals.items() if v is not None))
+    return 0
+
+
+def register(sub: Any) -> None:
+    """Add ``fleet impair`` (live radio changes of a running fleet)."""
+    p = sub.add_parser("impair", help="change the radio of a running fleet, live")
+    p.add_argument("--loss", type=_number(0.0, 1.0, hi_open=True), help="long-run loss probability")
+    p.add_argument("--burst-len", type=_number(1.0), help="mean burst length (1 = Bernoulli)")
+    p.add_argument("--latency-ms", type=_number(0.0))
+    p.add_argument("--jitter-ms", type=_number(0.0))
+    p.add_argument("--range-m", type=_number(0.0))
+    p.add_argument("--at-s", type=_number(0.0), help="apply at this sim time (default: the next tick)")
+    p.add_argument("--run-dir", type=Path, help="the run's directory (default: the newest live run in runs/)")
+    p.add_argument("--connect", help="the run's router endpoint (default: from run.json)")
+    p.add_argument("--run", help="the run id (default: from run.json)")
+    p.set_defaults(fn=cmd_impair)

@@ -1,0 +1,406 @@
+"""One node in its own OS process: ``python -m fleet.process --run-dir DIR --kind robot --index 3``.
+
+The launcher writes ``run.json`` (run id, router endpoint, clock, rate, seed) and
+``scenario.json`` into the run directory and starts one of these per node. The process
+builds its node with :func:`fleet.nodes.build` (or the recorder), connects to the router as a
+client, declares its subscribers and then its liveliness token, and runs the clock's loop:
+
+* **lockstep**: on ``Tick(k, manifest)`` wait until every message of tick ``k - 1`` that the
+  manifest lists on a topic this node subscribes to is here (counted per topic: Zenoh orders
+  samples per publisher only), run ``node.tick(k, canonical(inbox))``, publish the outputs
+  stamped ``k``, then ``Done(k, counts)``;
+* **realtime**: tick ``k`` starts at ``epoch + k * tick_s / rate`` on the wall clock and gets
+  whatever was published in earlier ticks and has arrived; late ticks run back to back and
+  are counted as deadline misses.
+
+At the end (``Tick(final)``, or the last realtime tick) the node's ``finish()`` messages, a
+:class:`fleet.runtime_messages.NodeReport` and a final ``Done`` with its totals are sent.
+The process dies with the launcher: parent-death signal, plus a parent-pid check.
+"""
+
+from __future__ import annotations
+
+import time
+
+_T_START = time.time()
+
+import argparse  # noqa: E402
+import ctypes  # noqa: E402
+import json  # noqa: E402
+import logging  # noqa: E402
+import os  # noqa: E402
+import resource  # noqa: E402
+import signal  # noqa: E402
+import sys  # noqa: E402
+from collections import Counter  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+log = logging.getLogger("fleet.process")
+
+PR_SET_PDEATHSIG = 1
+POLL_S = 0.25  # longest blocking wait: stop flag and parent checks run at least this often
+STALL_LOG_S = 10.0  # log what a lockstep tick is still waiting for after this long
+
+
+def die_with_parent(parent_pid: int) -> None:
+    """Get SIGTERM when the launcher dies (even by SIGKILL); exit now if it is already gone."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    except (OSError, AttributeError):  # not Linux: the parent-pid check below still works
+        pass
+    if os.getppid() != parent_pid:
+        sys.exit(0)
+
+
+class _Stop:
+    """Set by SIGTERM/SIGINT; the loops check it between waits."""
+
+    def __init__(self) -> None:
+        self.flag = False
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, self._set)
+
+    def _set(self, signum: int, frame: Any) -> None:
+        self.flag = True
+
+
+class RecorderNode:
+    """The recorder as a node: subscribes to every data topic, produces nothing, and forwards
+    each tick's messages to :class:`fleet.recorder.RerunSink` (``observe(k, msgs)`` gets the
+    messages published during tick ``k``)."""
+
+    kind = "recorder"
+    name = "recorder"
+
+    def __init__(self, s: Any, run_dir: Path, run_id: str, viewer: bool, url: str | None):
+        from fleet import keys
+        from fleet.recorder import RerunSink
+
+        self.subscriptions = (keys.ROBOT_SIM, keys.ROBOT_TRUTH, keys.ROBOT_TELEMETRY, keys.ROBOT_STATS,
+                              keys.TARGET, keys.FIXES, keys.IMPAIR)
+        self.sink = RerunSink(s, rrd_path=run_dir / "recording.rrd", url=url, spawn_viewer=viewer, recording_id=run_id)
+
+    def tick(self, k: int, inbox: list[Any]) -> list[Any]:
+        if k > 0:
+            self.sink.observe(k - 1, inbox)
+        return []
+
+    def finish(self) -> list[Any]:
+        self.sink.close()
+        return []
+
+
+class Host:
+    """Runs one node on a bus under a clock; see the module docstring."""
+
+    def __init__(self, node: Any, nid: int, s: Any, bus: Any, *, clock: str, stop: _Stop, parent_pid: int):
+        from fleet import keys, nodes
+        from fleet import messages as m
+
+        self.node, self.nid, self.s, self.bus = node, nid, s, bus
+        self.clock, self.stop, self.parent_pid = clock, stop, parent_pid
+        self.is_recorder = node.kind == "recorder"
+        self._wants_cache: dict[str, bool] = {}
+        self._topic_cache: dict[tuple[int, int], str] = {}
+        self.bins: dict[int, dict[str, list[Any]]] = {}
+        self.pending: list[Any] = []  # Tick messages not yet run
+        self.totals: Counter[tuple[int, int]] = Counter()
+        self.ticks_run = 0
+        self.wait_s = 0.0
+        self.rt: Any = None  # the realtime clock, with its deadline statistics
+        self.final_tick = 0
+        self.startup_s = 0.0
+        self._canonical = nodes.canonical
+        self._m, self._keys = m, keys
+        self.initial = [msg for msg in nodes.initial_inbox(s) if self.wants(m.topic_of(msg))]
+
+    # -------------------------------------------------------------- helpers
+
+    def wants(self, topic: str) -> bool:
+        w = self._wants_cache.get(topic)
+        if w is None:
+            w = any(self._keys.matches(p, topic) for p in self.node.subscriptions)
+            self._wants_cache[topic] = w
+        return w
+
+    def topic(self, typ: int, rid: int) -> str:
+        t = self._topic_cache.get((typ, rid))
+        if t is None:
+            from fleet.runtime_messages import manifest_topic
+
+            t = self._topic_cache[(typ, rid)] = manifest_topic(typ, rid)
+        return t
+
+    def _check_parent(self) -> None:
+        if os.getppid() != self.parent_pid:
+            log.warning("launcher %d is gone; exiting", self.parent_pid)
+            self.stop.flag = True
+
+    def receive(self, timeout_s: float) -> None:
+        """Wait up to ``timeout_s`` for samples and file them: ticks, data by stamp."""
+        from fleet.runtime_messages import Tick
+        from fleet.transport import Received
+
+        t0 = time.perf_counter()
+        got = self.bus.poll(min(timeout_s, POLL_S))
+        self.wait_s += time.perf_counter() - t0
+        if not got:
+            self._check_parent()
+        for item in got:
+            if not isinstance(item, Received):
+                continue
+            if isinstance(item.msg, Tick):
+                self.pending.append(item.msg)
+            elif item.stamp is None:
+                self.bus.drop("unstamped data", item.topic)
+            else:
+                self.bins.setdefault(item.stamp, {}).setdefault(item.topic, []).append(item.msg)
+
+    def send(self, msgs: list[Any], k: int) -> tuple[tuple[int, int, int], ...]:
+        """Publish a tick's outputs stamped ``k``; return their manifest."""
+        from fleet.runtime_messages import manifest_entry
+
+        c: Counter[tuple[int, int]] = Counter()
+        for msg in msgs:
+            self.bus.publish(msg, k)
+            c[manifest_entry(msg)] += 1
+        self.totals.update(c)
+        return tuple((t, r, n) for (t, r), n in sorted(c.items()))
+
+    def done(self, k: int, counts: tuple[tuple[int, int, int], ...], final: bool = False) -> None:
+        from fleet.runtime_messages import Done
+
+        if self.is_recorder:
+            return
+        self.bus.publish(Done(self.nid, k, final, counts), k)
+
+    def inputs(self, t: Any) -> list[Any] | None:
+        """Tick ``t.tick``'s inbox if every message its manifest promises is here, else None."""
+        b = self.bins.get(t.tick - 1, {})
+        inbox: list[Any] = list(self.initial) if t.tick == 0 else []
+        for typ, rid, count in t.manifest:
+            topic = self.topic(typ, rid)
+            if not self.wants(topic):
+                continue
+            got = b.get(topic, ())
+            if len(got) < count:
+                return None
+            inbox.extend(got[:count])
+        return self._canonical(inbox)
+
+    def missing(self, t: Any) -> str:
+        b = self.bins.get(t.tick - 1, {})
+        miss = [f"{self.topic(ty, r)} {len(b.get(self.topic(ty, r), ()))}/{c}" for ty, r, c in t.manifest
+                if self.wants(self.topic(ty, r)) and len(b.get(self.topic(ty, r), ())) < c]
+        return ", ".join(miss[:8]) + (" ..." if len(miss) > 8 else "")
+
+    def prune(self, k: int) -> None:
+        for st in [st for st in self.bins if st < k]:
+            del self.bins[st]
+
+    def run_tick(self, k: int, inbox: list[Any]) -> None:
+        out = self.node.tick(k, inbox)
+        counts = self.send(out, k)
+        self.done(k, counts)
+        self.ticks_run += 1
+
+    # -------------------------------------------------------------- clocks
+
+    def run(self) -> int:
+        from fleet import keys
+
+        self.bus.subscribe(keys.CLOCK_TICK)
+        for pat in self.node.subscriptions:
+            self.bus.subscribe(pat)
+        token = self.bus.alive(self.node.name)
+        self.startup_s = time.time() - _T_START
+        log.info("%s ready after %.2f s", self.node.name, self.startup_s)
+        try:
+            if self.clock == "lockstep":
+                self.lockstep()
+            else:
+                self.realtime()
+            if self.stop.flag:
+                return 143
+            self.finish()
+            return 0
+        finally:
+            token.undeclare()
+
+    def lockstep(self) -> None:
+        waiting_since = time.monotonic()
+        logged = False
+        while not self.stop.flag:
+            while self.pending:
+                t = self.pending[0]
+                if t.final:
+                    self.final_tick = t.tick
+                    if self.is_recorder:  # the recorder still logs the last tick
+                        self._drain_for(t, 10.0)
+                    return
+                inbox = self.inputs(t)
+                if inbox is None:
+                    break
+                self.pending.pop(0)
+                self.run_tick(t.tick, inbox)
+                self.prune(t.tick)
+                self.final_tick = t.tick + 1
+                waiting_since, logged = time.monotonic(), False
+            if self.pending and not logged and time.monotonic() - waiting_since > STALL_LOG_S:
+                log.warning("tick %d still waiting for: %s", self.pending[0].tick, self.missing(self.pending[0]))
+                logged = True
+            self.receive(POLL_S)
+
+    def _drain_for(self, t: Any, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while (inbox := self.inputs(t)) is None and time.monotonic() < deadline and not self.stop.flag:
+            self.receive(deadline - time.monotonic())
+        if inbox is not None:
+            self.node.tick(t.tick, inbox)
+
+    def realtime(self) -> None:
+        start = None
+        while start is None and not self.stop.flag:
+            self.receive(POLL_S)
+            for t in self.pending:
+                if t.final:
+                    return
+                start = t
+            self.pending.clear()
+        if start is None:
+            return
+        from fleet.clock import Realtime
+
+        clock = self.rt = Realtime(start.epoch_s, self.s.run.tick_s, start.rate)
+        period = clock.period_s
+        for k in range(self.s.ticks):
+            due = clock.due(k)
+            while (now := time.time()) < due and not self.stop.flag:
+                self.receive(due - now)
+                if any(t.final for t in self.pending):
+                    return
+            if self.stop.flag:
+                return
+            inbox: list[Any] = list(self.initial) if k == 0 else []
+            for st in sorted(st for st in self.bins if st < k):
+                for msgs in self.bins.pop(st).values():
+                    inbox.extend(msgs)
+            self.run_tick(k, self._canonical(inbox))
+            self.final_tick = k + 1
+            clock.ended(k, time.time())
+            self.receive(0.0)
+            if any(t.final for t in self.pending):
+                return
+        if self.is_recorder:  # the last tick's messages are still on their way
+            deadline = time.time() + 2 * period
+            while time.time() < deadline:
+                self.receive(deadline - time.time())
+            k = self.s.ticks
+            inbox = [msg for st in sorted(self.bins) for msgs in self.bins[st].values() for msg in msgs]
+            self.node.tick(k, self._canonical(inbox))
+
+    def finish(self) -> None:
+        from fleet.runtime_messages import NodeReport
+
+        k = self.final_tick
+        counts = list(self.send(self.node.finish(), k))
+        ru = resource.getrusage(resource.RUSAGE_SELF)
+        misses, late_s = (self.rt.misses, self.rt.max_late_s) if self.rt is not None else (0, 0.0)
+        report = NodeReport(self.nid, self.ticks_run, ru.ru_utime + ru.ru_stime, ru.ru_maxrss / 1024.0,
+                            self.bus.malformed, misses, late_s * 1e3, self.wait_s, self.startup_s)
+        counts += self.send([report], k)
+        totals = tuple((t, r, n) for (t, r), n in sorted(self.totals.items()))
+        self.done(k, totals, final=True)
+        log.info("%s finished: %d ticks, %.2f s CPU, %d malformed, %d deadline misses",
+                 self.node.name, self.ticks_run, report.cpu_s, report.malformed, report.deadline_misses)
+
+
+def _build(kind: str, index: int, s: Any, cfg: dict[str, Any], run_dir: Path) -> Any:
+    if kind == "recorder":
+        return RecorderNode(s, run_dir, cfg["run"], bool(cfg.get("viewer")), cfg.get("rerun_url"))
+    from fleet import nodes
+
+    return nodes.build(kind, s, int(cfg["seed"]), index)
+
+
+def host_main(run_dir: Path, kind: str, index: int, parent_pid: int, s: Any = None) -> int:
+    """Build the node described by ``run_dir`` and run it; the process's exit code.
+
+    ``s``: the scenario, if the caller has it already (a forked child inherits the
+    launcher's validated copy); otherwise it is read from ``scenario.json``."""
+    die_with_parent(parent_pid)
+    stop = _Stop()
+    _set_name(f"fleet:{kind}{index if kind == 'robot' else ''}")
+    logging.basicConfig(level=logging.INFO, stream=sys.stderr, force=True,
+                        format="%(asctime)s.%(msecs)03d %(levelname)s %(name)s: %(message)s", datefmt="%H:%M:%S")
+    cfg = json.loads((run_dir / "run.json").read_text())
+
+    from fleet import scenario, transport
+    from fleet.runtime_messages import node_id
+
+    if s is None:
+        s = scenario.from_dict(json.loads((run_dir / "scenario.json").read_text()))
+    node = _build(kind, index, s, cfg, run_dir)
+    if stop.flag:
+        return 143
+    with transport.open_session(transport.client_config([cfg["endpoint"]]), timeout_s=60.0) as session:
+        bus = transport.Bus(session, cfg["run"])
+        host = Host(node, node_id(kind, index), s, bus, clock=cfg["clock"], stop=stop, parent_pid=parent_pid)
+        return host.run()
+
+
+def _set_name(name: str) -> None:
+    """The name ``top`` and ``ps -o comm`` show (a forked child would look like its launcher)."""
+    try:
+        ctypes.CDLL(None).prctl(15, name.encode()[:15], 0, 0, 0)  # PR_SET_NAME
+    except (OSError, AttributeError):
+        pass
+
+
+def run_forked(run_dir: Path, kind: str, index: int, parent_pid: int, log_path: Path, s: Any) -> None:
+    """Entry point of a node forked from the launcher (before the launcher opened any Zenoh
+    session): detach into its own process group, log to ``log_path``, run, ``_exit``."""
+    global _T_START
+    _T_START = time.time()
+    rc = 1
+    try:
+        os.setpgid(0, 0)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_DFL)
+        fd = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+        null = os.open(os.devnull, os.O_RDONLY)
+        os.dup2(null, 0)
+        os.dup2(fd, 1)
+        os.dup2(fd, 2)
+        os.close(fd)
+        os.close(null)
+        rc = host_main(run_dir, kind, index, parent_pid, s)
+    except SystemExit as exc:
+        rc = exc.code if isinstance(exc.code, int) else 1
+    except BaseException:
+        import traceback
+
+        traceback.print_exc()
+        rc = 1
+    finally:
+        try:
+            sys.stdout.flush()
+            sys.stderr.flush()
+        finally:
+            os._exit(rc)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m fleet.process", description="Run one node of a fleet run.")
+    p.add_argument("--run-dir", type=Path, required=True)
+    p.add_argument("--kind", required=True)
+    p.add_argument("--index", type=int, default=0)
+    p.add_argument("--parent-pid", type=int, required=True)
+    args = p.parse_args(argv)
+    return host_main(args.run_dir, args.kind, args.index, args.parent_pid)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,115 @@
+"""Messages of the multi-process runtime: the lockstep clock, completion reports, node reports.
+
+Every node of a run has a *node id*, stable whatever subset of the fleet a host runs:
+0 the target, 1 the positioning service, ``2 + i`` robot ``i``, -1 the recorder. The
+per-node topics (``clock/done/<node id>``, ``runtime/<node id>/report``) carry it where the
+data topics carry a robot id, so :func:`fleet.messages.check_sender` checks them the same way.
+
+A *manifest* lists what was published during one tick as ``(message type, robot id or -1,
+count)`` records; ``(type, robot id)`` names the topic (:func:`manifest_topic`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar, Iterable
+
+from fleet import keys
+from fleet import messages as m
+
+TARGET_NODE, POSITIONING_NODE, RECORDER_NODE = 0, 1, -1
+ROBOT_NODE0 = 2
+_FIXED = {"target": TARGET_NODE, "positioning": POSITIONING_NODE, "recorder": RECORDER_NODE}
+
+Manifest = tuple[tuple[int, int, int], ...]
+
+
+def node_id(kind: str, index: int = 0) -> int:
+    """The node id of a node kind and index (robots: ``2 + robot id``)."""
+    if kind == "robot":
+        return ROBOT_NODE0 + index
+    return _FIXED[kind]
+
+
+def node_name(nid: int) -> str:
+    """The node's name (``robot/3``, ``target``, ...), as its ``name`` attribute says."""
+    if nid >= ROBOT_NODE0:
+        return f"robot/{nid - ROBOT_NODE0}"
+    return {v: k for k, v in _FIXED.items()}[nid]
+
+
+def manifest_topic(msg_type: int, robot_id: int) -> str:
+    """The topic a manifest record names."""
+    cls = m._BY_ID[msg_type].cls
+    return cls.TOPIC.format(robot_id=robot_id) if "{" in cls.TOPIC else cls.TOPIC
+
+
+def manifest_entry(msg: Any) -> tuple[int, int]:
+    """The ``(type, robot id)`` of a message, the key of its topic in a manifest."""
+    return (msg.TYPE, getattr(msg, "robot_id", -1) if "{" in msg.TOPIC else -1)
+
+
+def merge(parts: Iterable[Manifest]) -> Manifest:
+    """Sum several manifests into one, sorted (the same bytes whatever order they came in)."""
+    tot: dict[tuple[int, int], int] = {}
+    for part in parts:
+        for t, r, c in part:
+            tot[(t, r)] = tot.get((t, r), 0) + c
+    return tuple((t, r, c) for (t, r), c in sorted(tot.items()))
+
+
+class _NodeTopic:
+    """``robot_id`` for :func:`fleet.messages.topic_of`: these topics are keyed by node id."""
+
+    @property
+    def robot_id(self) -> int:
+        return self.node  # type: ignore[attr-defined]
+
+
+@m.register
+@dataclass(frozen=True)
+class Tick:
+    """Coordinator -> nodes. Lockstep: run tick ``tick`` once every message of ``manifest``
+    (published during ``tick - 1``) that matches your subscriptions has arrived.
+    Realtime: the single start message; ``epoch_s`` is the wall-clock time (``time.time``)
+    of tick 0. ``final``: stop now (call ``finish``, report, exit)."""
+
+    TYPE: ClassVar[int] = 10
+    TOPIC: ClassVar[str] = keys.CLOCK_TICK
+    tick: int
+    final: bool
+    epoch_s: float
+    rate: float
+    manifest: tuple[tuple[int, int, int], ...]
+
+
+@m.register
+@dataclass(frozen=True)
+class Done(_NodeTopic):
+    """Node -> coordinator: tick ``tick`` is finished and ``counts`` were published in it.
+    With ``final`` the counts are the node's totals over the whole run (for the collector)."""
+
+    TYPE: ClassVar[int] = 11
+    TOPIC: ClassVar[str] = keys.CLOCK_DONE
+    node: int
+    tick: int
+    final: bool
+    counts: tuple[tuple[int, int, int], ...]
+
+
+@m.register
+@dataclass(frozen=True)
+class NodeReport(_NodeTopic):
+    """Node -> launcher, once at the end: what the process cost and how it kept time."""
+
+    TYPE: ClassVar[int] = 12
+    TOPIC: ClassVar[str] = keys.RUNTIME_REPORT
+    node: int
+    ticks: int  # ticks run
+    cpu_s: float  # process CPU time (user + system)
+    rss_mb: float  # peak resident set size
+    malformed: int  # payloads dropped: undecodable, wrong sender, missing stamp
+    deadline_misses: int  # realtime: ticks that ended after the next tick was due
+    max_lateness_ms: float  # realtime: worst overrun of a tick's deadline
+    wait_s: float  # wall time spent waiting for the clock and for inputs
+    startup_s: float  # from process start to ready (subscribed, token declared)

@@ -1,0 +1,333 @@
+"""The Zenoh fabric of a run: session configs and one node's bus.
+
+A run's fabric is one router (a Python session in router mode inside the launcher) listening
+on ``tcp/127.0.0.1:<free port>`` and every node process a client of it: clients through a
+router are relayed, peers are not (Zenoh 1.9+), and clients need no mesh of connections.
+Multicast scouting and gossip are off; only explicit endpoints are used.
+
+:class:`Bus` is what a process sees of it. Nodes speak in topics; :func:`key` maps a topic to
+its key expression (the one place to add spatial cells later). Every data sample carries an
+8-byte *stamp* attachment, the tick it was published in, so a receiver can sort samples by
+tick whatever order they arrive in. Subscribers use direct callbacks (no Python thread per
+subscriber) that only queue the sample; decoding and validation happen in the node's own
+loop, in :meth:`Bus.poll`. A sample that does not decode, does not belong on its key or has a
+bad stamp is counted in :attr:`Bus.malformed` and dropped; it never raises.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import queue
+import socket
+import struct
+import time
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any, Iterable
+
+import zenoh
+
+from fleet import keys
+from fleet import messages as m
+
+log = logging.getLogger("fleet.transport")
+
+_STAMP = struct.Struct("<q")
+_AT = struct.Struct("<d")
+
+
+# ----------------------------------------------------------------------------- configuration
+
+
+def free_endpoint(host: str = "127.0.0.1") -> str:
+    """A ``tcp/<host>:<port>`` endpoint on a port that was free a moment ago."""
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return f"tcp/{host}:{s.getsockname()[1]}"
+
+
+def _config(mode: str, listen: Iterable[str] = (), connect: Iterable[str] = ()) -> zenoh.Config:
+    c = zenoh.Config()
+    c.insert_json5("mode", json.dumps(mode))
+    c.insert_json5("scouting/multicast/enabled", "false")
+    c.insert_json5("scouting/gossip/enabled", "false")
+    c.insert_json5("scouting/delay", "0")
+    c.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    c.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    return c
+
+
+def router_config(listen: Iterable[str]) -> zenoh.Config:
+    """The launcher's router: listens only on ``listen``, no scouting."""
+    return _config("router", listen=listen)
+
+
+def client_config(connect: Iterable[str]) -> zenoh.Config:
+    """A node process: a client of the run's router, listening nowhere."""
+    return _config("client", connect=connect)
+
+
+def open_session(conf: zenoh.Config, timeout_s: float = 10.0) -> zenoh.Session:
+    """``zenoh.open`` that retries while the router is not reachable yet (clients fail at once).
+
+    Use it as ``with open_session(conf) as session:``: an unclosed session with callback
+    subscribers keeps the interpreter from exiting.
+    """
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            return zenoh.open(conf)
+        except zenoh.ZError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.05)
+
+
+def key(run: str, topic: str) -> str:
+    """The key expression of a topic (or topic pattern) in a run."""
+    return keys.key(run, topic)
+
+
+# ----------------------------------------------------------------------------- stamps
+
+
+def stamp(k: int) -> bytes:
+    return _STAMP.pack(k)
+
+
+def read_stamp(att: bytes | None) -> int | None:
+    """The tick a sample was published in; ``None`` if unstamped; ``ValueError`` if garbled."""
+    if att is None:
+        return None
+    if len(att) != _STAMP.size:
+        raise ValueError(f"stamp of {len(att)} bytes")
+    return _STAMP.unpack(att)[0]
+
+
+# ----------------------------------------------------------------------------- the bus
+
+
+@dataclass(frozen=True)
+class Received:
+    """A decoded, validated sample: its topic, the message, the tick it was published in."""
+
+    topic: str
+    msg: m.Message
+    stamp: int | None
+
+
+@dataclass(frozen=True)
+class Request:
+    """A tool's request to forward control message ``msg`` on ``topic`` at sim time ``at_s``."""
+
+    topic: str
+    msg: m.Message
+    at_s: float | None
+
+
+@dataclass(frozen=True)
+class Presence:
+    """A liveliness change: node ``name`` appeared (``alive``) or went away."""
+
+    name: str
+    alive: bool
+
+
+class Bus:
+    """One process's publishers and subscribers, all feeding one queue.
+
+    Parameters
+    ----------
+    session : zenoh.Session
+        The open session (router or client).
+    run : str
+        The run's key segment.
+    """
+
+    def __init__(self, session: zenoh.Session, run: str):
+        self.session, self.run = session, run
+        self._q: queue.SimpleQueue[tuple[int, Any]] = queue.SimpleQueue()
+        self._subs: list[Any] = []
+        self._pubs: dict[str, zenoh.Publisher] = {}
+        self._types: dict[str, type | None] = {}
+        self.malformed = 0
+        self.malformed_reasons: Counter[str] = Counter()
+        self.received: Counter[str] = Counter()  # accepted samples per topic
+        self.published: Counter[str] = Counter()  # samples published per topic
+
+    # -------------------------------------------------------------- declarations
+
+    def subscribe(self, pattern: str) -> None:
+        """Receive every sample on topics matching ``pattern`` (see :mod:`fleet.keys`)."""
+        q = self._q
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            q.put((0, sample))
+
+        cb = zenoh.handlers.Callback(on_sample, indirect=False)
+        self._subs.append(self.session.declare_subscriber(key(self.run, pattern), cb))
+
+    def accept_requests(self) -> None:
+        """Receive :class:`Request` items: control messages tools ask to be forwarded."""
+        q = self._q
+
+        def on_request(sample: zenoh.Sample) -> None:
+            q.put((2, sample))
+
+        cb = zenoh.handlers.Callback(on_request, indirect=False)
+        self._subs.append(self.session.declare_subscriber(key(self.run, keys.request_topic("**")), cb))
+
+    def watch_liveliness(self) -> None:
+        """Receive :class:`Presence` events for every node of the run (current ones included)."""
+        q = self._q
+
+        def on_token(sample: zenoh.Sample) -> None:
+            q.put((1, sample))
+
+        cb = zenoh.handlers.Callback(on_token, indirect=False)
+        self._subs.append(self.session.liveliness().declare_subscriber(keys.liveliness_pattern(self.run), cb, history=True))
+
+    def alive(self, name: str) -> zenoh.LivelinessToken:
+        """Declare this node alive; the token vanishes with the process (even on SIGKILL)."""
+        return self.session.liveliness().declare_token(keys.liveliness_key(self.run, name))
+
+    def _publisher(self, topic: str) -> zenoh.Publisher:
+        pub = self._pubs.get(topic)
+        if pub is None:
+            # BLOCK: a full queue waits instead of dropping; lockstep counts every sample
+            pub = self.session.declare_publisher(key(self.run, topic), congestion_control=zenoh.CongestionControl.BLOCK)
+            self._pubs[topic] = pub
+        return pub
+
+    # -------------------------------------------------------------- sending
+
+    def publish(self, msg: m.Message, k: int | None = None) -> str:
+        """Publish a message on its topic, stamped with tick ``k``; return the topic."""
+        topic = m.topic_of(msg)
+        self._publisher(topic).put(m.encode(msg), attachment=None if k is None else stamp(k))
+        self.published[topic] += 1
+        return topic
+
+    def put_raw(self, topic: str, payload: bytes, attachment: bytes | None = None) -> None:
+        """Publish arbitrary bytes on a topic (tools and tests; nodes use :meth:`publish`)."""
+        self.session.put(key(self.run, topic), payload, attachment=attachment)
+
+    # -------------------------------------------------------------- receiving
+
+    def poll(self, timeout_s: float | None = 0.0) -> list[Received | Presence | Request]:
+        """Everything that arrived, decoded and validated; waits up to ``timeout_s`` for the
+        first item (``None``: forever, ``0``: not at all)."""
+        out: list[Received | Presence | Request] = []
+        try:
+            if timeout_s == 0.0:
+                item = self._q.get_nowait()
+            else:
+                item = self._q.get(timeout=timeout_s)
+        except queue.Empty:
+            return out
+        while True:
+            kind, sample = item
+            got = self._accept(sample) if kind == 0 else self._presence(sample) if kind == 1 else self._request(sample)
+            if got is not None:
+                out.append(got)
+            try:
+                item = self._q.get_nowait()
+            except queue.Empty:
+                return out
+
+    def _presence(self, sample: zenoh.Sample) -> Presence | None:
+        try:
+            name = keys.node_from_liveliness(self.run, str(sample.key_expr))
+        except KeyError:
+            return None
+        return Presence(name, sample.kind == zenoh.SampleKind.PUT)
+
+    def _request(self, sample: zenoh.Sample) -> Request | None:
+        got = self._accept(sample, request=True)
+        if got is None:
+            return None
+        try:
+            att = sample.attachment
+            at_s = read_request_at(att.to_bytes() if att is not None else None)
+        except ValueError as exc:
+            self.drop(str(exc), str(sample.key_expr))
+            return None
+        return Request(got.topic, got.msg, at_s)
+
+    def drop(self, reason: str, key_expr: str) -> None:
+        self.malformed += 1
+        self.malformed_reasons[reason] += 1
+        if self.malformed_reasons[reason] <= 3:
+            log.warning("dropped a malformed sample on %s: %s", key_expr, reason)
+
+    def _accept(self, sample: zenoh.Sample, request: bool = False) -> Received | None:
+        key_expr = str(sample.key_expr)
+        try:
+            topic = keys.topic_from_key(self.run, key_expr)
+            if request:
+                topic = topic[len(keys.request_topic("")):]
+        except KeyError:
+            self.drop("foreign key", key_expr)
+            return None
+        if sample.kind != zenoh.SampleKind.PUT:
+            self.drop("not a put", key_expr)
+            return None
+        cls = self._types.get(topic, Ellipsis)
+        if cls is Ellipsis:
+            try:
+                cls = m.type_of(topic)
+            except KeyError:
+                cls = None
+            self._types[topic] = cls
+        if cls is None:
+            self.drop("no message type for this topic", key_expr)
+            return None
+        try:
+            msg = m.decode(sample.payload.to_bytes(), expected=cls)
+        except m.DecodeError as exc:
+            self.drop(str(exc), key_expr)
+            return None
+        if m.topic_of(msg) != topic:  # with the type check above: fleet.messages.check_sender
+            self.drop("sender does not match the key", key_expr)
+            return None
+        if request:
+            return Received(topic, msg, None)
+        att = sample.attachment
+        try:
+            st = read_stamp(att.to_bytes() if att is not None else None)
+        except ValueError as exc:
+            self.drop(str(exc), key_expr)
+            return None
+        self.received[topic] += 1
+        return Received(topic, msg, st)
+
+
+# ----------------------------------------------------------------------------- tools
+
+
+def request_at(at_s: float | None) -> bytes | None:
+    """The attachment of a control request: the sim time to apply it at (None: next tick)."""
+    return None if at_s is None else _AT.pack(at_s)
+
+
+def read_request_at(att: bytes | None) -> float | None:
+    if att is None:
+        return None
+    if len(att) != _AT.size:
+        raise ValueError(f"request time of {len(att)} bytes")
+    (t,) = _AT.unpack(att)
+    if t != t:  # NaN
+        raise ValueError("request time is NaN")
+    return t
+
+
+def send_control(msg: m.Message, *, connect: str, run: str, at_s: float | None = None) -> None:
+    """Ask a running launcher to forward a control message (e.g. :class:`fleet.messages.Impair`)
+    to its nodes, at the next tick or at sim time ``at_s``.
+
+    The launcher re-publishes it on the message's own topic inside the lockstep barrier, so
+    every subscriber applies it at the same tick.
+    """
+    with open_session(client_config([connect]), timeout_s=2.0) as session:
+        session.put(key(run, keys.request_topic(m.topic_of(msg))), m.encode(msg), attachment=request_at(at_s))

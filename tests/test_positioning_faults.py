@@ -1,0 +1,119 @@
+"""Robots living with the cameras: seams, a camera switched off, the service stopped."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from fleet import estimation as est
+from fleet import inproc
+from fleet import messages as m
+from fleet import scenario as sc
+from fleet.control.unicycle import arc
+from fleet.nodes import canonical
+from positioning.messages import PoseBroadcast
+from positioning.service import PositioningNode
+from positioning.spec import CameraEventSpec, FilterSpec, PositioningSpec
+from positioning.summary import FixAgeTap, estimation_summary
+
+ODO = dict(odo_speed_scale=1.03, odo_turn_scale=0.97, odo_turn_bias_rps=0.02)
+
+
+def scenario(**positioning) -> sc.Scenario:
+    base = sc.load("testbed")
+    return dataclasses.replace(base, positioning=PositioningSpec(mode="cameras", **positioning))
+
+
+def drive(s: sc.Scenario, starts, speeds, seconds: float, p: est.EstimatorParams):
+    """Scripted robots (``speeds(i, t) -> (v, w)``) under the positioning service.
+
+    The same flow as a robot node: truth on exact arcs, odometry into the estimator every
+    onboard step, the service's broadcast of tick k used at tick k + 1. Returns per tick
+    and robot: truth (x, y), estimate (x, y), fix age, and the camera mask of each fix used.
+    """
+    node = PositioningNode(s, 0)
+    tick, sub = s.run.tick_s, s.run.substeps
+    h = tick / sub
+    truth = [tuple(x) for x in starts]
+    ests = [est.init(0.0, x, y, th, p) for x, y, th in starts]
+    n, ticks = len(starts), int(round(seconds / tick))
+    T, E, age = np.zeros((ticks, n, 2)), np.zeros((ticks, n, 2)), np.zeros((ticks, n))
+    masks: list[list[int]] = [[] for _ in range(n)]
+    inbox: list = []
+    for k in range(ticks):
+        out = node.tick(k, canonical(inbox))
+        inbox = []
+        for i in range(n):
+            x, y, th = truth[i]
+            for j in range(sub):
+                v, w = speeds(i, k * tick + j * h)
+                x, y, th = arc(x, y, th, v, w, h)
+                ests[i] = est.propagate(ests[i], v, w, h, p)
+            truth[i] = (x, y, th)
+            inbox.append(m.Truth(i, k + 1, (k + 1) * tick, x, y, th, v, w))
+        for msg in out:  # delivered at tick k + 1, before that tick's steps: here, after them
+            if isinstance(msg, PoseBroadcast):
+                for i in range(n):
+                    f = msg.pose_of(i)
+                    if f is not None and f[1] > ests[i].last_fix_t:
+                        masks[i].append(f[7])
+                    ests[i] = est.apply_fixes(ests[i], msg, i, p)
+        for i in range(n):
+            T[k, i] = truth[i][:2]
+            E[k, i] = ests[i].x, ests[i].y
+            age[k, i] = (k + 1) * tick - ests[i].last_fix_t
+    return T, E, age, masks
+
+
+def test_crossing_a_seam_keeps_a_continuous_estimate():
+    s = scenario()
+    p = est.EstimatorParams(0.3, 0.3, kalman=True, **ODO)
+    # straight from camera 0's tile (x < 0.15) into camera 1's (x > -0.15) at 0.3 m/s
+    T, E, age, masks = drive(s, [(-1.0, -1.25, 0.0)], lambda i, t: (0.3, 0.0), 7.0, p)
+    assert T[0, 0, 0] < -0.15 and T[-1, 0, 0] > 0.15
+    seq = [mk for j, mk in enumerate(masks[0]) if j == 0 or mk != masks[0][j - 1]]
+    assert seq == [0b01, 0b11, 0b10]  # camera 0, both in the seam, camera 1: no gap
+    assert age[5:].max() < 0.2
+    err = np.linalg.norm(E - T, axis=-1)[:, 0]
+    assert err.max() < 0.006
+    jump = np.linalg.norm(np.diff(E[:, 0], axis=0) - np.diff(T[:, 0], axis=0), axis=-1)
+    assert jump.max() < 0.004  # no step at the hand-over
+
+
+def test_camera_off_robots_dead_reckon_and_recover():
+    s = scenario(events=(CameraEventSpec(2.0, 0, False), CameraEventSpec(6.0, 0, True)))
+    p = est.EstimatorParams(0.3, 0.3, kalman=True, **ODO)
+    # robot 0 circles in camera 0's tile (r = 0.5 m), robot 1 in camera 3's
+    starts = [(-1.25, -1.75, 0.0), (1.25, 0.75, 0.0)]
+    T, E, age, _ = drive(s, starts, lambda i, t: (0.25, 0.5), 9.0, p)
+    err = np.linalg.norm(E - T, axis=-1)
+    k = lambda t: int(round(t / s.run.tick_s)) - 1  # noqa: E731
+    assert err[k(1.0):k(2.0), 0].max() < 0.005  # cameras on: mm-level
+    assert age[k(5.9), 0] > 3.8  # camera 0 off: dead reckoning...
+    assert 0.02 < err[k(5.9), 0] < 0.3  # ...drifting, gracefully (4 s, 3 % odometry errors)
+    assert age[k(6.4):, 0].max() < 0.2 and err[k(6.5):, 0].max() < 0.005  # back within 0.5 s
+    assert age[5:, 1].max() < 0.2 and err[:, 1].max() < 0.005  # camera 3 never missed robot 1
+
+
+def test_service_outage_in_the_fleet():
+    base = sc.load("testbed")
+    s = dataclasses.replace(
+        base, run=dataclasses.replace(base.run, robots=3, duration_s=6.0),
+        positioning=PositioningSpec(mode="cameras", arena_x_m=(-4.0, 4.0), arena_y_m=(-4.0, 4.0), outages_s=((2.0, 4.0),),
+                                    filter=FilterSpec(kind="kalman"),
+                                    odometry=dataclasses.replace(base.positioning.odometry, speed_scale_spread=0.03, turn_bias_rps=0.02)))
+    tap = FixAgeTap(s.ticks, 3)
+    rec, _ = inproc.run(s, 0, on_tick=tap)
+    age = tap.fix_age
+    assert np.all(age[79] > 1.8) and np.all(age[-20:] < 0.2)  # t = 3.95 s: 2 s without a fix
+    err = np.linalg.norm(rec.est[1:, :, :2] - rec.truth[1:, :, :2], axis=-1)
+    assert err[78].max() > 2 * err[35].max()  # drifted while the service was down
+    assert err[-20:].max() < 0.01  # and recovered
+    summ = estimation_summary(rec, age)
+    assert 0.3 < summ["dead_reckoning_fraction"] < 0.4 and 1.9 < summ["fix_age_max_s"] < 2.2
+    assert tap.stats is not None and tap.stats.broadcasts < s.ticks * 0.7
+    rec2, _ = inproc.run(s, 0)
+    assert rec2.sha256() == rec.sha256()
+    assert math.isfinite(summ["est_pos_error_rms_m"])

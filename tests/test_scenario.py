@@ -1,0 +1,81 @@
+"""Scenarios: every built-in loads and passes its design checks; bad input is refused in one line."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from fleet import scenario as sc
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize("name", sc.builtin_names())
+def test_builtin_scenarios_load_and_meet_the_design_conditions(name):
+    s = sc.load(name)
+    assert s.name == name and s.run.description
+    d = sc.check_design(s)
+    f = s.flocking
+    # Section 4.3.2 and the contact guarantee
+    assert f.r_d_m <= f.r_i_m <= s.radio.range_m - 2 * s.design.d_e_m
+    assert f.r_c_m - 2 * s.design.d_e_m >= 2 * s.arena.body_radius_m
+    if s.inner.kind == "l1":
+        assert d["l1_norm_v"] * s.design.lipschitz_v < 1 and d["l1_norm_w"] * s.design.lipschitz_w < 1
+
+
+def test_expected_builtins_exist():
+    assert {"ch4-flock-30", "ch4-turn-20", "ch4-naive-30", "ch4-ideal-30", "testbed"} <= set(sc.builtin_names())
+
+
+def _write(tmp_path, text, name="bad.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return str(p)
+
+
+@pytest.mark.parametrize(
+    "text,fragment",
+    [
+        ('extends = "ch4-flock-30"\n[run]\nrobotz = 3\n', "unknown key 'robotz'"),
+        ('extends = "ch4-flock-30"\n[nosuch]\nx = 1\n', "unknown key 'nosuch'"),
+        ('extends = "ch4-flock-30"\n[run]\nrobots = "many"\n', "run.robots: expected an integer"),
+        ('extends = "ch4-flock-30"\n[radio]\nloss = 1.5\n', "radio.loss"),
+        ('extends = "ch4-flock-30"\n[flocking]\nr_c_m = 5.0\n', "r_c_m < r_d_m"),
+        ('extends = "ch4-flock-30"\n[design]\nd_e_m = 1.0\n', "r_c - 2 d_e"),
+        ('extends = "ch4-flock-30"\n[design]\nd_e_m = 1.2\n[flocking]\nr_c_m = 3.5\n', "r' <= r - 2 d_e"),
+        ('extends = "ch4-flock-30"\n[design]\nlipschitz_v = 100.0\n', "violates (4.16)"),
+        ('extends = "ch4-flock-30"\n[flocking]\nspeed_max_mps = 5.0\n', "exceeds the robot's speed limit"),
+        ('extends = "ch4-flock-30"\n[inner]\nkind = "magic"\n', "inner.kind"),
+        ("[run\n", "not valid TOML"),
+        ('extends = "nope"\n', "unknown scenario 'nope'"),
+    ],
+)
+def test_invalid_scenarios_are_refused(tmp_path, text, fragment):
+    with pytest.raises(sc.ScenarioError) as exc:
+        sc.load(_write(tmp_path, text))
+    msg = str(exc.value)
+    assert fragment in msg and "\n" not in msg
+
+
+def test_cli_refuses_bad_input_with_one_line_and_exit_2(tmp_path):
+    bad = _write(tmp_path, 'extends = "ch4-flock-30"\n[run]\nrobotz = 3\n')
+    for args in ([bad, "--transport", "inproc"], ["no-such-scenario"], ["--robots", "x"], ["--loss", "-1"]):
+        r = subprocess.run([sys.executable, str(ROOT / "launch.py"), *args], capture_output=True, text=True, cwd=tmp_path)
+        assert r.returncode == 2, (args, r.stderr)
+        assert "Traceback" not in r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1 and r.stderr.startswith("error:")
+
+
+def test_fleet_scenarios_lists_every_builtin():
+    r = subprocess.run([sys.executable, "-m", "fleet.cli", "scenarios"], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0
+    lines = r.stdout.strip().splitlines()
+    assert [ln.split()[0] for ln in lines] == sc.builtin_names()
+
+
+def test_replace_validates_like_a_file():
+    s = sc.load("ch4-flock-30")
+    assert s.replace(run={"robots": 5}).run.robots == 5
+    with pytest.raises(sc.ScenarioError):
+        s.replace(radio={"loss": -0.1})

@@ -48,7 +48,7 @@ class EstimatorParams:
     pos_gain: float
     heading_gain: float
     compensate_latency: bool = True
-    history_s: float = 1.0
+    history_s: float = 0.5
     kalman: bool = False
     gate_sigma: float = 5.0
     reacquire_after: int = 5

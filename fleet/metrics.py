@@ -106,6 +106,9 @@ def compute(rec: Record) -> dict[str, float | int | str]:
         "trajectory_sha256": rec.sha256(),
     }
     out.update(radio_summary(rec))
+    from positioning.summary import estimation_summary
+
+    out.update(estimation_summary(rec))
     return out
 
 

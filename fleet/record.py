@@ -14,7 +14,8 @@ from fleet.scenario import Scenario
 @dataclass
 class Record:
     """truth[k, i] = (x, y, theta, v, w); sim[k, i] = (x_s, y_s, theta_s, v_s, w_s);
-    cmd[k, i] = (v_c, w_c, sigma_v, sigma_w); est[k, i] = (x, y, theta); target[k] = (x, y, theta, v).
+    cmd[k, i] = (v_c, w_c, sigma_v, sigma_w); est[k, i] = (x, y, theta); target[k] = (x, y, theta, v);
+    fix_age[k, i] in seconds.
     Rows a robot never reported stay NaN (a crashed robot)."""
 
     s: Scenario
@@ -24,12 +25,13 @@ class Record:
     est: np.ndarray
     target: np.ndarray
     stats: dict[int, m.RadioStats] = field(default_factory=dict)
+    fix_age: np.ndarray | None = None  # (ticks + 1, robots): newest fix's age, -1 before the first
 
     @classmethod
     def empty(cls, s: Scenario, initial: list[tuple[float, float, float]], target0: m.TargetState) -> "Record":
         T, N = s.ticks + 1, s.run.robots
         nan = lambda *shape: np.full(shape, np.nan)  # noqa: E731
-        r = cls(s, nan(T, N, 5), nan(T, N, 5), nan(T, N, 4), nan(T, N, 3), nan(T, 4))
+        r = cls(s, nan(T, N, 5), nan(T, N, 5), nan(T, N, 4), nan(T, N, 3), nan(T, 4), fix_age=nan(T, N))
         for i, (x, y, th) in enumerate(initial):
             r.truth[0, i] = (x, y, th, 0.0, 0.0)
             r.sim[0, i] = (x, y, th, 0.0, 0.0)
@@ -47,6 +49,8 @@ class Record:
                 self.sim[k, i] = (msg.sim_x, msg.sim_y, msg.sim_theta, msg.v_s, msg.w_s)
                 self.cmd[k, i] = (msg.v_c, msg.w_c, msg.sigma_v, msg.sigma_w)
                 self.est[k, i] = (msg.est_x, msg.est_y, msg.est_theta)
+                if self.fix_age is not None:
+                    self.fix_age[k, i] = msg.fix_age_s
             elif isinstance(msg, m.TargetState) and msg.tick < T:
                 self.target[msg.tick] = (msg.x, msg.y, msg.theta, msg.v)
             elif isinstance(msg, m.RadioStats):

@@ -85,6 +85,14 @@ class Camera:
         c, s = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
         return abs(c * dx + s * dy) <= self.half_w_m and abs(-s * dx + c * dy) <= self.half_h_m
 
+    def edge_distance(self, x: float, y: float) -> float:
+        """Distance from ``(x, y)`` to the nearest edge of the tile (negative outside)."""
+        if self.is_global:
+            return math.inf
+        dx, dy = x - self.x_m, y - self.y_m
+        c, s = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
+        return min(self.half_w_m - abs(c * dx + s * dy), self.half_h_m - abs(-s * dx + c * dy))
+
     def sigma(self, x: float, y: float) -> tuple[float, float]:
         """``(sigma_pos_m, sigma_theta_rad)`` of a detection at ``(x, y)``."""
         if self.edge_gain == 0.0 or self.is_global:

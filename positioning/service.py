@@ -26,6 +26,8 @@ inbox sequence.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from fleet import keys
@@ -37,6 +39,7 @@ from positioning.fusion import Detection, fuse
 from positioning.messages import CameraCommand, CameraStatus, PoseBroadcast, PositioningStats
 
 EPS_S = 1e-9
+GATE = 5.0  # standard deviations two detections of one marker may differ by
 
 
 class PositioningNode:
@@ -58,6 +61,10 @@ class PositioningNode:
         self.outages = tuple(sorted(p.outages_s))
         self.every = max(1, int(round(1.0 / (p.rate_hz * self.tick_s))))
         self.sync_tol = p.sync_tolerance_s
+        self.feather_m = p.feather * p.overlap_m
+        # how far two cameras may disagree on one marker through their calibration errors
+        reach = max((0.0 if c.is_global else math.hypot(c.half_w_m, c.half_h_m)) for c in self.cams)
+        self.tolerance_m = GATE * math.sqrt(2.0) * (p.camera.calibration_m + p.camera.calibration_rad * reach)
         self.prev: dict[int, m.Truth] = {}
         self.pending: list[Detection] = []
         self.last_xy: dict[int, tuple[float, float]] = {}
@@ -97,14 +104,10 @@ class PositioningNode:
         f = (t - p.t_s) / (cur.t_s - p.t_s)
         return p.x + f * (cur.x - p.x), p.y + f * (cur.y - p.y), p.theta + f * wrap(cur.theta - p.theta)
 
-    def _capture(self, ci: int, t_c: float, cur: dict[int, m.Truth]) -> None:
+    def _capture(self, ci: int, t_c: float, vehicles: list[tuple[int, float, float, float]]) -> None:
         cam = self.cams[ci]
         self.counts["frames"] += 1
-        seen = []
-        for rid in sorted(cur):
-            x, y, th = self._pose_at(cur[rid], t_c)
-            if cam.sees(x, y):
-                seen.append((rid, x, y, th))
+        seen = [v for v in vehicles if cam.sees(v[1], v[2])]
         n = len(seen)
         if n == 0:
             return
@@ -128,6 +131,7 @@ class PositioningNode:
             self.pending.append(Detection(
                 t_c + cam.latency_s, t_c, ci, label,
                 mx + sp * float(z[i, 0]), my + sp * float(z[i, 1]), wrap(mth + st * float(z[i, 2])), sp, st,
+                cam.edge_distance(x, y),
             ))
 
     # ------------------------------------------------------------------ fusion center
@@ -143,7 +147,7 @@ class PositioningNode:
             ds = by_id[rid]
             newest = max(d.capture_t for d in ds)
             group = sorted((d for d in ds if newest - d.capture_t <= self.sync_tol + EPS_S), key=lambda d: d.camera)
-            f, conflict = fuse(group, self.last_xy.get(rid))
+            f, conflict = fuse(group, self.last_xy.get(rid), GATE, self.tolerance_m, self.feather_m)
             self.counts["conflicts"] += conflict
             self.last_xy[rid] = (f.x, f.y)
             poses.append((rid, f.capture_t, f.x, f.y, f.theta, f.sigma_pos, f.sigma_theta, f.cameras))
@@ -166,10 +170,13 @@ class PositioningNode:
             while cam.capture_time(self.next_frame[ci]) <= t_k + EPS_S:
                 frames.append((cam.capture_time(self.next_frame[ci]), ci))
                 self.next_frame[ci] += 1
+        at: dict[float, list[tuple[int, float, float, float]]] = {}  # poses per capture time
         for t_c, ci in sorted(frames):
             self._events_until(t_c)
             if self.on[ci] and not self.down(t_c):
-                self._capture(ci, t_c, cur)
+                if t_c not in at:
+                    at[t_c] = [(rid, *self._pose_at(cur[rid], t_c)) for rid in sorted(cur)]
+                self._capture(ci, t_c, at[t_c])
         self._events_until(t_k)
         self.prev.update(cur)
         out: list[m.Message] = []

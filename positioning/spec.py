@@ -19,6 +19,14 @@ scheduled times; ``outages_s`` stop the whole service (no frames, no broadcasts)
 ``[start, end)`` intervals. Live switching is the ``control/camera`` message
 (``fleet camera 2 off``).
 
+The thesis gives none of the camera numbers; the defaults are plausible for its testbed
+(four 640 x 480 cameras at 30 fps, 3 m above the floor, templates 15 cm long). With the
+default 2 x 2 grid over a 5 m x 5 m floor that is 6.1 mm per pixel, a position noise of
+1.1 mm per axis and a heading noise of 0.014 rad at the image centre (twice that in the
+corners), 2 mm / 1 mrad calibration residuals per camera, 45 ms from mid-exposure to the
+fusion center and 50-100 ms to the robot. Cameras are numbered from 0, along x first
+(2 x 2: 0 south-west, 1 south-east, 2 north-west, 3 north-east).
+
 ``[positioning.odometry]`` is the robots' wheel-odometry calibration error (emulated
 hardware: each robot draws its own), ``[positioning.filter]`` the tuning of the robots'
 onboard pose estimator (:mod:`fleet.estimation`).
@@ -117,7 +125,7 @@ class FilterSpec:
     """
 
     kind: str = "complementary"
-    history_s: float = 1.0  # odometry kept for latency compensation (older fixes are dropped)
+    history_s: float = 0.5  # odometry kept for latency compensation (older fixes are dropped)
     gate_sigma: float = 5.0  # Mahalanobis gate (0: accept everything)
     reacquire_after: int = 5
     dist_noise_m_per_sqrt_m: float = 0.01  # along-track random walk per sqrt(metre driven)
@@ -143,6 +151,9 @@ class PositioningSpec:
     grid: tuple[int, int] = (2, 2)  # cameras along x, along y
     overlap_m: float = 0.3  # width of the strip two neighbouring cameras both see
     sync_tolerance_s: float = 0.005  # detections this close in capture time are fused
+    # fusion weights taper to zero toward a tile's edge over this fraction of overlap_m
+    # (feathering: a vehicle crossing a seam is handed over smoothly; 0: noise weights only)
+    feather: float = 1.0
     camera: CameraModelSpec = CameraModelSpec()
     cameras: tuple[CameraSpec, ...] = ()  # explicit layout (mode cameras); empty: the grid
     events: tuple[CameraEventSpec, ...] = ()
@@ -172,6 +183,7 @@ def validate_positioning(p: PositioningSpec, error: type[Exception]) -> None:
     need(1 <= p.grid[0] <= 16 and 1 <= p.grid[1] <= 16, "positioning.grid must be two integers in 1..16")
     need(p.overlap_m >= 0, "positioning.overlap_m must be >= 0")
     need(p.sync_tolerance_s >= 0, "positioning.sync_tolerance_s must be >= 0")
+    need(0 <= p.feather <= 1, f"positioning.feather must be in [0, 1], got {p.feather}")
     c = p.camera
     need(c.fps > 0, "positioning.camera.fps must be > 0")
     need(c.exposure_s >= 0 and c.processing_s >= 0, "positioning.camera: exposure_s and processing_s must be >= 0")

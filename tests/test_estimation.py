@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -10,6 +11,7 @@ import pytest
 from fleet import estimation as est
 from fleet import inproc, scenario as sc
 from fleet.control.unicycle import arc, wrap
+from positioning.spec import CameraModelSpec, OdometrySpec, PositioningSpec
 
 H = 0.005  # onboard step
 TICK = 0.05
@@ -167,14 +169,14 @@ def test_stale_and_too_old_fixes_are_ignored():
 
 def test_latency_compensation_in_the_fleet():
     """The same small testbed fleet, with and without compensation (cameras, 100 ms latency)."""
-    s = sc.load("testbed").replace(
-        run={"robots": 3, "duration_s": 8.0},
-        positioning={"mode": "cameras", "arena_x_m": [-4.0, 4.0], "arena_y_m": [-4.0, 4.0],
-                     "camera": {"processing_s": 0.095}, "odometry": {"speed_scale_spread": 0.02}},
-    )
+    base = sc.load("testbed")
+    pos = PositioningSpec(mode="cameras", arena_x_m=(-4.0, 4.0), arena_y_m=(-4.0, 4.0),
+                          camera=CameraModelSpec(processing_s=0.095), odometry=OdometrySpec(speed_scale_spread=0.02))
     errs = {}
     for comp in (True, False):
-        rec, _ = inproc.run(s.replace(estimator={"compensate_latency": comp}), 0)
+        s = dataclasses.replace(base, run=dataclasses.replace(base.run, robots=3, duration_s=8.0), positioning=pos,
+                                estimator=dataclasses.replace(base.estimator, compensate_latency=comp))
+        rec, _ = inproc.run(s, 0)
         e = np.linalg.norm(rec.est[20:, :, :2] - rec.truth[20:, :, :2], axis=-1)
         errs[comp] = float(np.sqrt(np.mean(e**2)))
     assert errs[True] < 0.7 * errs[False], errs

@@ -11,10 +11,10 @@ import pytest
 from fleet import messages as m
 from fleet import scenario as sc
 from fleet.record import Record
-from positioning.cameras import layout
+from positioning.cameras import fov_rad, layout
 from positioning.messages import CameraCommand, CameraStatus, PoseBroadcast, PositioningStats
 from positioning.service import PositioningNode
-from positioning.spec import CameraEventSpec, CameraModelSpec, PositioningSpec, validate_positioning
+from positioning.spec import CameraEventSpec, CameraModelSpec, CameraSpec, PositioningSpec, validate_positioning
 from positioning.summary import estimation_summary
 
 CAMS = {"mode": "cameras"}  # the default 2 x 2 grid over [-2.5, 2.5]^2
@@ -113,6 +113,17 @@ def test_default_grid_covers_the_arena_with_overlapping_seams():
     assert all(c.half_w_m == pytest.approx(1.15) for c in cams2)
 
 
+def test_explicit_camera_layout():
+    s = scenario(mode="cameras", cameras=(CameraSpec(-1.0, 0.0, 0.0, 0.8, 0.6, 0.01), CameraSpec(1.5, 0.0, math.pi / 2, 0.8, 0.6)))
+    a, b = layout(s.positioning)
+    assert fov_rad(a) == pytest.approx((0.8, 0.6)) and a.capture_time(3) == pytest.approx(0.01 + 3 / 30)
+    assert a.half_w_m == pytest.approx(3.0 * math.tan(0.4) - 0.075)
+    # camera b is turned a quarter: its long (x) image axis lies along the floor's y axis
+    assert b.sees(1.5, 1.1) and not b.sees(2.6, 0.0) and b.sees(2.2, 0.0)
+    with pytest.raises(sc.ScenarioError, match="camera 2 does not exist"):
+        validate_positioning(dataclasses.replace(s.positioning, events=(CameraEventSpec(1.0, 2, False),)), sc.ScenarioError)
+
+
 def test_noise_grows_toward_the_image_edge():
     cam = layout(scenario(**CAMS).positioning)[0]
     centre = cam.sigma(cam.x_m, cam.y_m)
@@ -125,7 +136,7 @@ def test_noise_grows_toward_the_image_edge():
 
 def test_fix_noise_matches_the_configured_camera_noise():
     """Still robots at three spots of camera 0's image; errors vs the configured statistics."""
-    s = scenario(robots=30, **CAMS)
+    s = scenario(robots=30, **CAMS, camera=CameraModelSpec(calibration_m=0.0, calibration_rad=0.0))  # noise only
     c = s.positioning.camera
     spots = {"centre": (-1.25, -1.25), "corner": (-2.6, -2.6), "seam": (0.0, -1.25)}
     poses = [(x, y, 0.37 * i - 3.0) for i, (x, y) in enumerate(v for v in spots.values() for _ in range(10))]
@@ -259,3 +270,16 @@ def test_estimation_summary():
     assert out["est_heading_error_max_rad"] == pytest.approx(0.1)
     assert out["fix_age_max_s"] == pytest.approx(0.5) and out["dead_reckoning_fraction"] == pytest.approx(1 / 8)
     assert "fix_age_mean_s" not in estimation_summary(rec)
+
+
+# ----------------------------------------------------------------------------- command line
+
+
+def test_camera_command_line_refuses_bad_input(tmp_path, capsys):
+    from fleet import cli
+
+    assert cli.main(["camera", "x", "off"]) == 2
+    assert cli.main(["camera", "1", "dim"]) == 2
+    assert cli.main(["camera", "1", "off", "--run-dir", str(tmp_path)]) == 2  # no fleet running there
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 3 and all(line.startswith("error: ") for line in err), err

@@ -13,9 +13,10 @@ from fleet import messages as m
 from fleet import scenario as sc
 from fleet.control.unicycle import arc
 from fleet.nodes import canonical
+from positioning.cameras import calibrations
 from positioning.messages import PoseBroadcast
 from positioning.service import PositioningNode
-from positioning.spec import CameraEventSpec, FilterSpec, PositioningSpec
+from positioning.spec import CameraEventSpec, CameraModelSpec, FilterSpec, OdometrySpec, PositioningSpec
 from positioning.summary import FixAgeTap, estimation_summary
 
 ODO = dict(odo_speed_scale=1.03, odo_turn_scale=0.97, odo_turn_bias_rps=0.02)
@@ -68,7 +69,12 @@ def drive(s: sc.Scenario, starts, speeds, seconds: float, p: est.EstimatorParams
 
 
 def test_crossing_a_seam_keeps_a_continuous_estimate():
-    s = scenario()
+    # cameras 0 and 1 calibrated 1 cm apart (exaggerated), little pixel noise: what happens
+    # to the estimate at the hand-over is visible above the noise
+    s = scenario(camera=CameraModelSpec(pixel_noise_px=0.05, calibration_m=0.01, calibration_rad=0.0))
+    c0, c1 = calibrations(s.positioning, 0)[:2]
+    offset = math.hypot(c1.dx_m - c0.dx_m, c1.dy_m - c0.dy_m)
+    assert offset > 0.006
     p = est.EstimatorParams(0.3, 0.3, kalman=True, **ODO)
     # straight from camera 0's tile (x < 0.15) into camera 1's (x > -0.15) at 0.3 m/s
     T, E, age, masks = drive(s, [(-1.0, -1.25, 0.0)], lambda i, t: (0.3, 0.0), 7.0, p)
@@ -76,10 +82,11 @@ def test_crossing_a_seam_keeps_a_continuous_estimate():
     seq = [mk for j, mk in enumerate(masks[0]) if j == 0 or mk != masks[0][j - 1]]
     assert seq == [0b01, 0b11, 0b10]  # camera 0, both in the seam, camera 1: no gap
     assert age[5:].max() < 0.2
-    err = np.linalg.norm(E - T, axis=-1)[:, 0]
-    assert err.max() < 0.006
-    jump = np.linalg.norm(np.diff(E[:, 0], axis=0) - np.diff(T[:, 0], axis=0), axis=-1)
-    assert jump.max() < 0.004  # no step at the hand-over
+    bias = E[:, 0] - T[:, 0]
+    before, after = bias[T[:, 0, 0] < -0.3].mean(axis=0), bias[T[:, 0, 0] > 0.3].mean(axis=0)
+    assert np.linalg.norm(after - before) > 0.8 * offset  # the estimate went over to camera 1...
+    jump = np.linalg.norm(np.diff(bias, axis=0), axis=-1)[10:]  # (the first fix moves it into camera 0's frame)
+    assert jump.max() < 0.25 * offset  # ...without a step: blended across the seam
 
 
 def test_camera_off_robots_dead_reckon_and_recover():
@@ -90,30 +97,37 @@ def test_camera_off_robots_dead_reckon_and_recover():
     T, E, age, _ = drive(s, starts, lambda i, t: (0.25, 0.5), 9.0, p)
     err = np.linalg.norm(E - T, axis=-1)
     k = lambda t: int(round(t / s.run.tick_s)) - 1  # noqa: E731
-    assert err[k(1.0):k(2.0), 0].max() < 0.005  # cameras on: mm-level
+    assert err[k(1.0):k(2.0), 0].max() < 0.01  # cameras on: mm-level (noise and calibration)
     assert age[k(5.9), 0] > 3.8  # camera 0 off: dead reckoning...
     assert 0.02 < err[k(5.9), 0] < 0.3  # ...drifting, gracefully (4 s, 3 % odometry errors)
-    assert age[k(6.4):, 0].max() < 0.2 and err[k(6.5):, 0].max() < 0.005  # back within 0.5 s
-    assert age[5:, 1].max() < 0.2 and err[:, 1].max() < 0.005  # camera 3 never missed robot 1
+    assert age[k(6.4):, 0].max() < 0.2 and err[k(6.5):, 0].max() < 0.01  # back within 0.5 s
+    assert age[5:, 1].max() < 0.2 and err[:, 1].max() < 0.01  # camera 3 never missed robot 1
 
 
 def test_service_outage_in_the_fleet():
+    """Three testbed robots, the whole service down from 3 s to 6 s (5 % odometry errors)."""
     base = sc.load("testbed")
     s = dataclasses.replace(
-        base, run=dataclasses.replace(base.run, robots=3, duration_s=6.0),
-        positioning=PositioningSpec(mode="cameras", arena_x_m=(-4.0, 4.0), arena_y_m=(-4.0, 4.0), outages_s=((2.0, 4.0),),
-                                    filter=FilterSpec(kind="kalman"),
-                                    odometry=dataclasses.replace(base.positioning.odometry, speed_scale_spread=0.03, turn_bias_rps=0.02)))
+        base, run=dataclasses.replace(base.run, robots=3, duration_s=8.0),
+        positioning=PositioningSpec(mode="cameras", arena_x_m=(-4.0, 4.0), arena_y_m=(-4.0, 4.0), outages_s=((3.0, 6.0),),
+                                    filter=FilterSpec(kind="kalman"), odometry=OdometrySpec(0.05, 0.05, 0.05)))
     tap = FixAgeTap(s.ticks, 3)
-    rec, _ = inproc.run(s, 0, on_tick=tap)
+    sent_at: list[float] = []
+
+    def on_tick(k, msgs):
+        tap(k, msgs)
+        sent_at.extend(x.t_s for x in msgs if isinstance(x, PoseBroadcast))
+
+    rec, _ = inproc.run(s, 0, on_tick=on_tick)
     age = tap.fix_age
-    assert np.all(age[79] > 1.8) and np.all(age[-20:] < 0.2)  # t = 3.95 s: 2 s without a fix
-    err = np.linalg.norm(rec.est[1:, :, :2] - rec.truth[1:, :, :2], axis=-1)
-    assert err[78].max() > 2 * err[35].max()  # drifted while the service was down
+    assert len(sent_at) == s.ticks - 60 and not any(3.0 <= t < 6.0 for t in sent_at)
+    assert np.all(age[119] > 2.9) and np.all(age[-20:] < 0.2)  # t = 5.95 s: 3 s without a fix
+    err = np.linalg.norm(rec.est[:, :, :2] - rec.truth[:, :, :2], axis=-1)
+    assert err[119].mean() > 2 * err[40:60].mean()  # drifted while the service was down...
+    assert err[119].max() < 0.05  # ...gracefully
     assert err[-20:].max() < 0.01  # and recovered
     summ = estimation_summary(rec, age)
-    assert 0.3 < summ["dead_reckoning_fraction"] < 0.4 and 1.9 < summ["fix_age_max_s"] < 2.2
-    assert tap.stats is not None and tap.stats.broadcasts < s.ticks * 0.7
+    assert 0.3 < summ["dead_reckoning_fraction"] < 0.42 and 2.9 < summ["fix_age_max_s"] < 3.3
     rec2, _ = inproc.run(s, 0)
     assert rec2.sha256() == rec.sha256()
     assert math.isfinite(summ["est_pos_error_rms_m"])

@@ -10,6 +10,7 @@ would destabilise at ``h * sqrt(Gamma m) ~ 0.2``.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -124,6 +125,7 @@ def l1_norm(num: np.ndarray, den: np.ndarray, n: int = 200_001) -> float:
     return float(np.trapezoid(np.abs(impulse_response(num, den, t)), t))
 
 
+@functools.lru_cache(maxsize=256)
 def l1_condition(a: float, b: float, p: L1Params) -> float:
     """||H (1 - C)||_L1 of condition (4.16); the design needs this times L < 1.
 

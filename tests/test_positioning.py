@@ -269,7 +269,7 @@ def test_estimation_summary():
     assert out["est_pos_error_max_m"] == pytest.approx(0.05)
     assert out["est_heading_error_max_rad"] == pytest.approx(0.1)
     assert out["fix_age_max_s"] == pytest.approx(0.5) and out["dead_reckoning_fraction"] == pytest.approx(1 / 8)
-    assert "fix_age_mean_s" not in estimation_summary(rec)
+    assert np.isnan(estimation_summary(rec)["fix_age_mean_s"])  # the record holds no ages
 
 
 # ----------------------------------------------------------------------------- command line

@@ -85,3 +85,15 @@ def test_thesis_printed_l1_values_lose_the_simulators():
     rec, _ = inproc.run(s, 0)
     mt = metrics.compute(rec)
     assert mt["max_tracking_error_m"] > 3 * s.design.d_e_m
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", SEEDS)
+def test_testbed_with_cameras_is_collision_free_and_within_d_e(seed):
+    """Section 4.5 setting: four ceiling cameras, Kalman pose estimate, L1 inner loop."""
+    s, _, mt = _run("testbed", seed)
+    assert s.positioning.mode == "cameras"
+    assert mt["collisions_robot_robot"] == 0 and mt["collisions_robot_target"] == 0
+    assert mt["max_tracking_error_m"] < s.design.d_e_m
+    assert mt["min_simulator_distance_m"] >= s.flocking.r_c_m
+    assert mt["est_pos_error_max_m"] < 0.05 and mt["dead_reckoning_fraction"] < 0.01

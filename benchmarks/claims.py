@@ -3,8 +3,8 @@
     python benchmarks/claims.py [--seeds 0-4] [--rows flock,naive,...] [--json FILE]
 
 Every row is a built-in scenario plus overrides, run in-process (lockstep; the Zenoh
-runtime gives the same trajectories). Prints one markdown table: per row, the number of
-seeds meeting each criterion and the worst value over the seeds.
+runtime gives the same trajectories). Prints one markdown table: per row, the sum of
+contact events and the worst value of every other metric over the seeds.
 """
 
 from __future__ import annotations
@@ -58,30 +58,40 @@ def main() -> None:
     ap.add_argument("--seeds", type=seeds_arg, default=seeds_arg("0-4"))
     ap.add_argument("--rows", default=",".join(ROWS))
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--from-json", type=Path, action="append", default=[], help="render saved results instead of running")
     args = ap.parse_args()
     results: dict[str, list[dict]] = {}
-    for name in args.rows.split(","):
-        label, ref, over = ROWS[name]
-        results[name] = [run_row(ref, over, seed) for seed in args.seeds]
-        print(f"# {name}: done", file=sys.stderr, flush=True)
+    for path in args.from_json:
+        results.update(json.loads(path.read_text()))
+    if not args.from_json:
+        for name in args.rows.split(","):
+            label, ref, over = ROWS[name]
+            results[name] = [run_row(ref, over, seed) for seed in args.seeds]
+            print(f"# {name}: done", file=sys.stderr, flush=True)
     if args.json:
         args.json.write_text(json.dumps(results, indent=1))
-    n = len(args.seeds)
-    print(f"| row | collisions r-r / r-t (sum) | min sim dist (m) >= r_c | max tracking err after transient (m) vs d_e | final components | speed mismatch (% of v_t) | heading mismatch (rad) |")
-    print("|---|---|---|---|---|---|---|")
+    print(table(results))
+    print(f"\nworst case over seeds {args.seeds[0]}-{args.seeds[-1]}; command: python benchmarks/claims.py --seeds {args.seeds[0]}-{args.seeds[-1]}")
+
+
+def table(results: dict[str, list[dict]]) -> str:
+    rows = [
+        "| row | contacts r-r / r-t | min robot dist (m) | min sim dist (m) | max / RMS tracking err (m) | d_e (m) | final components | speed mismatch (% v_t) | heading mismatch (rad) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for name, rs in results.items():
         label = ROWS[name][0]
         cr = sum(r["collisions_robot_robot"] for r in rs)
         ct = sum(r["collisions_robot_target"] for r in rs)
+        mr = min(r["min_robot_distance_m"] for r in rs)
         ms = min(r["min_simulator_distance_m"] for r in rs)
         te = max(r["max_tracking_error_m"] for r in rs)
+        rms = max(r["rms_tracking_error_m"] for r in rs)
         fc = max(r["final_components"] for r in rs)
         sp = max(r["final_speed_mismatch_mps"] / r["target_speed_mps"] for r in rs) * 100
         hd = max(r["final_heading_mismatch_rad"] for r in rs)
-        d_e = rs[0]["d_e_m"]
-        ok_e = sum(r["max_tracking_error_m"] < r["d_e_m"] for r in rs)
-        print(f"| {label} | {cr} / {ct} | {ms:.2f} (r_c {rs[0]['r_c_m']:g}) | {te:.3g} (d_e {d_e:g}; {ok_e}/{n} below) | {fc} | {sp:.2g} | {hd:.2g} |")
-    print(f"\nworst case over seeds {args.seeds[0]}-{args.seeds[-1]}; command: python benchmarks/claims.py --seeds {args.seeds[0]}-{args.seeds[-1]}")
+        rows.append(f"| {label} | {cr} / {ct} | {mr:.2f} | {ms:.2f} (r_c {rs[0]['r_c_m']:g}) | {te:.3g} / {rms:.3g} | {rs[0]['d_e_m']:g} | {fc} | {sp:.2g} | {hd:.2g} |")
+    return "\n".join(rows)
 
 
 if __name__ == "__main__":

@@ -99,14 +99,37 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def _run_inproc(s: sc.Scenario, args: argparse.Namespace) -> int:
-    from fleet import inproc, report
+    from fleet import recorder, report
 
     seed = s.run.seed
-    rec, wall = inproc.run(s, seed)
+    new_dir = args.out is None or not args.out.exists()
+    run_dir = None
+    try:
+        run_dir = recorder.make_run_dir(s, args.out)
+        sink = recorder.sink_for_run(s, seed, run_dir, record=not args.no_record, viewer=args.viewer, url=args.rerun_url,
+                                     info={"transport": "inproc", "clock": "lockstep"})
+    except recorder.RecorderError as exc:
+        if run_dir is not None and new_dir and not any(run_dir.iterdir()):
+            run_dir.rmdir()
+        raise UsageError(str(exc)) from None
+    wall = None
+    try:
+        with recorder.sigterm_exits():  # SIGTERM, like Ctrl-C, still closes the recording
+            rec, wall = recorder.record_inproc(s, seed, sink)
+    except (KeyboardInterrupt, SystemExit):
+        if sink is not None and sink.rrd_path is not None:
+            print(f"interrupted at t = {sink.last_tick * s.run.tick_s:g} s; the recording so far is in {run_dir}", file=sys.stderr)
+        raise
+    finally:
+        if sink is not None:
+            sink.close(wall)
     summ = report.summary(rec, transport="inproc", clock="lockstep", seed=seed, wall_s=wall)
     print(report.table(summ))
+    report.write_json(summ, run_dir / "summary.json")
     if args.summary_json:
         report.write_json(summ, args.summary_json)
+    if sink is not None and sink.rrd_path is not None:
+        print(f"run directory {run_dir} (recording.rrd, summary.json); review with: fleet review {run_dir}")
     return 0
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+
 from fleet import messages as m
 from fleet.runtime_messages import Done, Manifest, Tick, manifest_entry, merge
 

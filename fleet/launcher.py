@@ -4,9 +4,13 @@ One launcher process is the fabric and the conductor of a run:
 
 * it opens the run's Zenoh **router** on ``tcp/127.0.0.1:<free port>`` (or ``--listen``) and
   writes ``run.json`` and ``scenario.json`` into the run directory;
-* it starts one ``python -m fleet.process`` per node (target, positioning, each robot, and
-  the recorder unless ``--no-record``), each a client of the router, in its own process
-  group, logging to ``<run-dir>/<node>.log``; children die with it (parent-death signal);
+* it starts one process per node (target, positioning, each robot, and the recorder unless
+  ``--no-record``; :mod:`fleet.process`), each a client of the router, in its own process
+  group, a little nicer than the launcher, logging to ``<run-dir>/<node>.log``; children
+  die with it (parent-death signal). By default they are forked from the launcher *before*
+  it opens any Zenoh session, with every module imported and the scenario validated, so a
+  node is up in a fraction of a second and shares those pages; ``FLEET_SPAWN=exec`` starts
+  fresh ``python -m fleet.process`` interpreters instead (~2 s of CPU each, mostly imports);
 * it runs the **clock** (:mod:`fleet.clock`): the lockstep barrier, or the realtime epoch;
 * it **supervises**: a node whose liveliness token vanishes or whose process exits before
   the end is dropped from the barrier and reported; the others carry on;
@@ -29,6 +33,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,6 +47,16 @@ EXIT_TIMEOUT_S = 5.0  # then this long for the processes to exit before SIGTERM,
 RECORDER_EXIT_TIMEOUT_S = 60.0  # the recorder may still be flushing its recording
 STALL_S = 120.0  # lockstep: no tick completed for this long means something is wrong: stop
 PROGRESS_S = 0.5
+HUNG_S = 10.0  # a node whose token vanished but whose process lives on this long has crashed
+CONTROL_PREFIX = "control/"  # the only topics tools may ask the launcher to publish on
+
+
+def _say(text: str) -> None:
+    """A line for the user on stderr (never fails: stderr may be a pipe whose reader left)."""
+    try:
+        print(text, file=sys.stderr, flush=True)
+    except (OSError, ValueError):
+        pass
 
 
 def _usage(msg: str) -> Exception:
@@ -65,7 +80,6 @@ class Child:
     finished: bool = False  # sent its final Done
     crashed: bool = False
     exit_code: int | None = None
-    exited_at: float | None = None
     gone_at: float | None = None  # its liveliness token vanished
 
     @property
@@ -172,7 +186,9 @@ def stop_children(children: list[Child], timeout_s: float, recorder_timeout_s: f
 
 
 class Progress:
-    """One status line on stderr: sim time, real-time factor, live robots, messages/s."""
+    """One status line on stderr: sim time, real-time factor, live robots, messages/s
+    (lockstep: published by all nodes, from the manifests; realtime: collected by the
+    launcher, which is all it hears of)."""
 
     def __init__(self, stream: TextIO, total_s: float):
         self.stream, self.total_s = stream, total_s
@@ -187,17 +203,23 @@ class Progress:
         now = time.monotonic()
         if not force and now - self.last < PROGRESS_S:
             return
-        rate = (msgs - self.last_msgs) / max(now - self.last_t, 1e-9)
+        if force:  # the last line: the average over the run
+            rate = msgs / wall_s if wall_s > 0 else 0.0
+        else:
+            rate = (msgs - self.last_msgs) / max(now - self.last_t, 1e-9)
         self.last, self.last_t, self.last_msgs = now, now, msgs
         rtf = sim_s / wall_s if wall_s > 0 else 0.0
         line = f"t {sim_s:7.2f}/{self.total_s:g} s  RTF {rtf:5.2f}  robots {robots}/{of}  {rate:8.0f} msg/s"
-        if self.tty:
-            self.stream.write("\r" + line + "\x1b[K")
-            self.shown = True
-        elif force or now - self.last_line >= 5.0:  # a log file: a line every few seconds
-            self.stream.write(line + "\n")
-            self.last_line = now
-        self.stream.flush()
+        try:
+            if self.tty:
+                self.stream.write("\r" + line + "\x1b[K")
+                self.shown = True
+            elif force or now - self.last_line >= 5.0:  # a log file: a line every few seconds
+                self.stream.write(line + "\n")
+                self.last_line = now
+            self.stream.flush()
+        except (OSError, ValueError):  # stderr closed (a pipe whose reader left): run on
+            self.tty, self.last_line = False, math.inf
 
     def close(self) -> None:
         if self.tty and self.shown:
@@ -247,7 +269,7 @@ class Launcher:
         if not args.no_record and _recorder_available():
             specs = specs + [("recorder", 0)]
         elif not args.no_record:
-            print("warning: fleet.recorder is not available; running without a recording", file=sys.stderr)
+            _say("warning: fleet.recorder is not available; running without a recording")
         self.children: list[Child] = []
         for kind, index in specs:
             nid = node_id(kind, index)
@@ -257,11 +279,16 @@ class Launcher:
         self.by_nid = {c.nid: c for c in self.children}
         self.signals = 0
         self.t_launch = time.monotonic()
+        self.age_at_launch = _process_age_s()  # the command line's own start-up before this
         self.t_first: float | None = None
         self.t_end: float | None = None
         self.stats = _Stats()
         self.interrupted = False
         self.stalled = False
+        self.router_open = False  # tools (fleet impair) look for this in run.json
+        self.cpu_first: float | None = None  # launcher CPU time at tick 0
+        self.truth_tick: dict[int, int] = {}  # robot id -> newest tick of its truth heard
+        self.requests: list[Any] = []  # control messages from tools, not yet given to the clock
 
     # -------------------------------------------------------------- files
 
@@ -277,6 +304,7 @@ class Launcher:
             "seed": self.seed, "scenario": self.s.name, "launcher_pid": os.getpid(),
             "viewer": bool(self.args.viewer), "rerun_url": self.args.rerun_url,
             "children": {c.name: c.popen.pid for c in self.children if c.popen is not None},
+            "router_open": self.router_open,
         }
         tmp = self.run_dir / "run.json.tmp"
         tmp.write_text(json.dumps(info, indent=1) + "\n")
@@ -304,8 +332,8 @@ class Launcher:
         self.rec = Record.empty(self.s, initial_poses(self.s, self.seed), nodes.initial_inbox(self.s)[0])
         self.progress = Progress(sys.stderr, self.s.run.duration_s)
         self.collect = (keys.ROBOT_TRUTH, keys.ROBOT_TELEMETRY, keys.TARGET, keys.ROBOT_STATS, keys.RUNTIME_REPORT_ALL)
-        print(f"run {self.run_id}: {len(self.children)} processes, router {self.endpoints[0]}, "
-              f"{self.clock} clock, logs in {self.run_dir}", file=sys.stderr)
+        _say(f"run {self.run_id}: {len(self.children)} processes, router {self.endpoints[0]}, "
+              f"{self.clock} clock, logs in {self.run_dir}")
         method = os.environ.get("FLEET_SPAWN", "fork")
         if method not in ("fork", "exec"):
             raise _usage(f"FLEET_SPAWN must be 'fork' or 'exec', got '{method}'")
@@ -318,16 +346,22 @@ class Launcher:
                     if self.interrupted:
                         break
                     spawn(c, self.run_dir, self.s, method)
-                self.write_run_json()
                 with transport.open_session(transport.router_config(self.endpoints)) as session:
                     self.bus = bus = transport.Bus(session, self.run_id)
-                    for pat in (keys.CLOCK_DONE_ALL, *self.collect):
+                    bus.subscribe(keys.CLOCK_DONE_ALL, wake=True)
+                    for pat in self.collect:
                         bus.subscribe(pat)
                     bus.accept_requests()
                     bus.watch_liveliness()
+                    self.router_open = True
+                    self.write_run_json()
                     try:
                         if self.wait_ready():
                             self.lockstep() if self.clock == "lockstep" else self.realtime()
+                        else:  # stopped or failed before tick 0: let the nodes that are up finish
+                            from fleet.runtime_messages import Tick
+
+                            self.bus.publish(Tick(0, True, 0.0, self.rate, ()))
                         self.collect_rest()
                     finally:
                         stop_children(self.children, EXIT_TIMEOUT_S, RECORDER_EXIT_TIMEOUT_S)
@@ -343,6 +377,7 @@ class Launcher:
 
     def pump(self, timeout_s: float) -> list[Any]:
         """Handle what arrived: data into the record, presence, reports; return the rest."""
+        from fleet import messages as m
         from fleet.runtime_messages import Done, NodeReport
         from fleet.transport import Presence, Received, Request
 
@@ -360,6 +395,8 @@ class Launcher:
                 elif isinstance(msg, NodeReport):
                     self.stats.reports[msg.node] = msg
                 else:
+                    if isinstance(msg, m.Truth) and msg.tick > self.truth_tick.get(msg.robot_id, 0):
+                        self.truth_tick[msg.robot_id] = msg.tick
                     self.rec.observe([msg])
             elif isinstance(item, Presence):
                 c = self.by_name.get(item.name)
@@ -373,30 +410,34 @@ class Launcher:
                     c.gone_at = time.monotonic()
                     rest.append(c)
             elif isinstance(item, Request):
-                rest.append(item)
+                if item.topic.startswith(CONTROL_PREFIX):
+                    self.requests.append(item)  # kept until a clock takes them (even before tick 0)
+                else:  # tools may change the radio or the cameras, not speak for a node
+                    self.bus.drop("request for a non-control topic", item.topic)
         return rest
 
     def crash(self, c: Child, why: str) -> None:
         c.crashed = True
         rc = c.popen.poll() if c.popen is not None else None
-        print(f"\n{c.name} died ({why}{'' if rc is None else f', exit code {rc}'}); the others carry on",
-              file=sys.stderr)
+        _say(f"\n{c.name} died ({why}{'' if rc is None else f', exit code {rc}'}); the others carry on")
 
     def supervise(self) -> list[Child]:
-        """Children that died before sending their final Done (newly crashed): the process
-        exited with an error, or it exited or its liveliness token vanished and no final
-        Done followed within a grace period (the token may overtake the Done)."""
+        """Children that died before their final Done (newly crashed): the process exited
+        with an error code, or its liveliness token vanished and the process hangs on.
+
+        A node exits with 0 only after its final Done, which may still be queued here (or
+        overtaken by the token's disappearance): that is a finished node, not a crash."""
         out = []
         now = time.monotonic()
         for c in self.children:
             if c.popen is None or c.crashed or c.finished:
                 continue
             rc = c.popen.poll()
-            if rc is not None and c.exited_at is None:
-                c.exited_at = now
-            gone = min(t for t in (c.exited_at, c.gone_at, math.inf) if t is not None)
-            if (rc is not None and rc != 0) or now - gone > 2.0:
-                self.crash(c, "process exited" if rc is not None else "its liveliness token vanished")
+            if rc is not None and rc != 0:
+                self.crash(c, "process exited")
+                out.append(c)
+            elif rc is None and c.gone_at is not None and now - c.gone_at > HUNG_S:
+                self.crash(c, "its liveliness token vanished; the process hangs")
                 out.append(c)
         return out
 
@@ -412,7 +453,7 @@ class Launcher:
             if not waiting:
                 return True
             if time.monotonic() > deadline:
-                print(f"error: {len(waiting)} nodes did not start in time (e.g. {waiting[0].name}; see its log)", file=sys.stderr)
+                _say(f"error: {len(waiting)} nodes did not start in time (e.g. {waiting[0].name}; see its log)")
                 self.stalled = True
                 return False
         return False
@@ -426,16 +467,19 @@ class Launcher:
         k = step.tick.tick
         for msg in step.controls:
             self.bus.publish(msg, k - 1)
-            print(f"\nforwarded {type(msg).__name__} at tick {k}: {msg}", file=sys.stderr)
+            _say(f"\nforwarded {type(msg).__name__} at tick {k}: {msg}")
         self.bus.publish(step.tick)
 
     def lockstep(self) -> None:
         from fleet.clock import Lockstep
         from fleet.runtime_messages import Done
-        from fleet.transport import Request
 
         members = {c.nid for c in self.children if c.in_barrier and not c.crashed}
         ls = self.ls = Lockstep(self.s.ticks, members, self.s.run.tick_s)
+        self.cpu_first = time.process_time()
+        for req in self.requests:  # sent while the nodes were starting
+            ls.request(req.msg, req.at_s)
+        self.requests.clear()
         self.t_first = time.monotonic()
         self.publish_step(ls.start())
         last_k, last_change, last_sup = 0, time.monotonic(), 0.0
@@ -447,8 +491,9 @@ class Launcher:
                     steps.append(ls.on_done(item))
                 elif isinstance(item, Child):
                     steps.append(ls.drop(item.nid))
-                elif isinstance(item, Request):
-                    ls.request(item.msg, item.at_s)
+            for req in self.requests:
+                ls.request(req.msg, req.at_s)
+            self.requests.clear()
             now = time.monotonic()
             if now - last_sup > 0.2:
                 steps.extend(ls.drop(c.nid) for c in self.supervise())
@@ -461,7 +506,7 @@ class Launcher:
             if ls.k != last_k:
                 last_k, last_change = ls.k, now
             elif now - last_change > STALL_S:
-                print(f"\nerror: lockstep tick {ls.k} made no progress for {STALL_S:.0f} s; stopping", file=sys.stderr)
+                _say(f"\nerror: lockstep tick {ls.k} made no progress for {STALL_S:.0f} s; stopping")
                 self.stalled = True
                 steps.append(ls.cut())
             for step in steps:
@@ -481,28 +526,25 @@ class Launcher:
     def realtime(self) -> None:
         from fleet.clock import Realtime
         from fleet.runtime_messages import Done, Tick
-        from fleet.transport import Request
 
         n = len(self.children)
         epoch = time.time() + 0.2 + 0.005 * n
         rt = Realtime(epoch, self.s.run.tick_s, self.rate)
+        self.cpu_first = time.process_time()
         self.bus.publish(Tick(0, False, epoch, self.rate, ()))
         self.t_first = time.monotonic() + (epoch - time.time())
         queued: list[tuple[float, Any]] = []
         self.forwarded = []
         last_tick: dict[int, int] = {}
-        published = 0
         last_sup = 0.0
         final_sent = False
         deadline = None
         while True:
             for item in self.pump(0.05):
-                if isinstance(item, Done):
-                    last_tick[item.node] = item.tick + (0 if item.final else 1)
-                    if not item.final:
-                        published += sum(c for _, _, c in item.counts)
-                elif isinstance(item, Request):
-                    queued.append((-math.inf if item.at_s is None else item.at_s, item.msg))
+                if isinstance(item, Done) and item.final:
+                    last_tick[item.node] = item.tick  # the ticks it ran
+            queued.extend((-math.inf if r.at_s is None else r.at_s, r.msg) for r in self.requests)
+            self.requests.clear()
             now = time.monotonic()
             if now - last_sup > 0.2:
                 self.supervise()
@@ -512,25 +554,30 @@ class Launcher:
                 queued.remove(q)
                 self.bus.publish(q[1], -1)  # delivered at each node's next tick
                 self.forwarded.append((max(k_now + 1, 0), q[1]))
-                print(f"\nforwarded {type(q[1]).__name__} at about tick {max(k_now + 1, 0)}: {q[1]}", file=sys.stderr)
+                _say(f"\nforwarded {type(q[1]).__name__} at about tick {max(k_now + 1, 0)}: {q[1]}")
             barrier = [c for c in self.children if c.in_barrier and not c.crashed]
             if all(c.finished for c in barrier):
                 break
+            if all(c.popen.poll() is not None for c in barrier):  # all gone: collect_rest waits for
+                break  # what is still queued
             if self.interrupted and not final_sent:
                 self.bus.publish(Tick(max(k_now, 0), True, epoch, self.rate, ()))
                 final_sent = True
                 deadline = now + COLLECT_TIMEOUT_S
             if deadline is not None and now > deadline:
                 break
-            done_ticks = [last_tick.get(c.nid, 0) for c in barrier]
-            sim_s = min(done_ticks, default=0) * self.s.run.tick_s
-            self.progress.update(sim_s, time.time() - epoch, self.live_robots(), self.s.run.robots, published)
-        self.t_end = time.monotonic()
+            robots = [self.truth_tick.get(c.index, 0) for c in barrier if c.kind == "robot"]
+            sim_s = min(robots, default=0) * self.s.run.tick_s
+            self.progress.update(sim_s, time.time() - epoch, self.live_robots(), self.s.run.robots,
+                                 sum(self.bus.received.values()))
+        # the run lasts at least until its last tick's period is over
+        self.t_end = max(time.monotonic(), self.t_first + rt.due(self.s.ticks) - epoch)
         barrier = [c for c in self.children if c.in_barrier and not c.crashed]
         self.completed = min((last_tick.get(c.nid, 0) for c in barrier), default=0)
+        if self.interrupted:
+            self.t_end = min(self.t_end, time.monotonic())
         self.progress.update(self.completed * self.s.run.tick_s, self.t_end - self.t_first, self.live_robots(),
-                             self.s.run.robots, published, force=True)
-        self.rt = rt
+                             self.s.run.robots, sum(self.bus.received.values()), force=True)
 
     # -------------------------------------------------------------- the end
 
@@ -547,20 +594,26 @@ class Launcher:
                     want[topic] += n
         return all(self.bus.received[t] >= n for t, n in want.items())
 
+    def _expected(self) -> list[Child]:
+        """The nodes whose final report the summary waits for (a run stopped before tick 0
+        does not wait for nodes that never came up)."""
+        started = self.t_first is not None
+        return [c for c in self.children if c.in_barrier and not c.crashed and (started or c.ready)]
+
     def collect_rest(self) -> None:
         deadline = time.monotonic() + COLLECT_TIMEOUT_S
         while time.monotonic() < deadline and self.signals < 2:
             self.pump(0.05)
             self.supervise()
-            expected = [c for c in self.children if c.in_barrier and not c.crashed]
+            expected = self._expected()
             if all(c.finished for c in expected) and self.complete_collection() and \
                     all(c.nid in self.stats.reports for c in expected):
                 return
-        missing = [c.name for c in self.children if c.in_barrier and not c.crashed and not c.finished]
+        missing = [c.name for c in self._expected() if not c.finished]
         if missing:
-            print(f"\nwarning: no final report from {', '.join(missing[:5])}{' ...' if len(missing) > 5 else ''}", file=sys.stderr)
+            _say(f"\nwarning: no final report from {', '.join(missing[:5])}{' ...' if len(missing) > 5 else ''}")
         elif not self.complete_collection():
-            print("\nwarning: some telemetry did not arrive before the summary", file=sys.stderr)
+            _say("\nwarning: some telemetry did not arrive before the summary")
 
     def summarise(self) -> int:
         import dataclasses
@@ -576,12 +629,15 @@ class Launcher:
             n = completed + 1
             rec = Record(s2, rec.truth[:n], rec.sim[:n], rec.cmd[:n], rec.est[:n], rec.target[:n], rec.stats)
         wall = (self.t_end or time.monotonic()) - (self.t_first or time.monotonic())
-        summ = report.summary(rec, transport="zenoh", clock=self.clock, seed=self.seed, wall_s=wall, extra=self.extra(completed))
+        with warnings.catch_warnings():  # rows of crashed robots are NaN, as metrics expects
+            warnings.simplefilter("ignore", RuntimeWarning)
+            summ = report.summary(rec, transport="zenoh", clock=self.clock, seed=self.seed, wall_s=wall,
+                                  extra=self.extra(completed))
         print(report.table(summ))
         report.write_json(summ, self.run_dir / "summary.json")
         if self.args.summary_json:
             report.write_json(summ, self.args.summary_json)
-        return 0
+        return 1 if self.stalled else 0  # stopped by a signal is a normal end
 
     def extra(self, completed: int) -> dict[str, Any]:
         import resource
@@ -603,16 +659,21 @@ class Launcher:
             "messages_published": sum(n for d in self.stats.finals.values() for _, _, n in d.counts),
             "live_changes": len(getattr(self, "forwarded", [])),
             "live_change_ticks": ",".join(str(k) for k, _ in getattr(self, "forwarded", [])),
-            "time_to_first_tick_s": (self.t_first - self.t_launch) if self.t_first else math.nan,
+            "time_to_first_tick_s": (self.t_first - self.t_launch + self.age_at_launch) if self.t_first else math.nan,
             "deadline_misses": misses,
             "deadline_miss_rate": misses / ticks_run if ticks_run else 0.0,
             "max_lateness_ms": max((r.max_lateness_ms for r in reps.values()), default=0.0),
             "cpu_s_total": sum(r.cpu_s for r in reps.values()) + ru.ru_utime + ru.ru_stime,
             "cpu_s_launcher": ru.ru_utime + ru.ru_stime,
+            "cpu_s_launcher_run": time.process_time() - self.cpu_first if self.cpu_first is not None else math.nan,
             "cpu_s_robot_mean": mean([r.cpu_s for r in robots]),
             "cpu_s_robot_max": max((r.cpu_s for r in robots), default=math.nan),
+            "wait_s_robot_mean": mean([r.wait_s for r in robots]),
+            "compute_s_robot_mean": mean([r.compute_s for r in robots]),
             "rss_mb_robot_mean": mean([r.rss_mb for r in robots]),
             "rss_mb_max": max((r.rss_mb for r in reps.values()), default=math.nan),
+            "pss_mb_robot_mean": mean([r.pss_mb for r in robots]),
+            "pss_mb_total": sum(r.pss_mb for r in reps.values()) + _pss_mb(),
             "rss_mb_launcher": ru.ru_maxrss / 1024.0,
             "startup_s_max": max((r.startup_s for r in reps.values()), default=math.nan),
             "run_dir": str(self.run_dir),
@@ -634,6 +695,24 @@ def _free_endpoint() -> str:
     from fleet.transport import free_endpoint
 
     return free_endpoint()
+
+
+def _process_age_s() -> float:
+    """Seconds since this process started (0 where /proc does not say)."""
+    try:
+        with open("/proc/self/stat") as f:
+            start_ticks = int(f.read().rsplit(")", 1)[1].split()[19])
+        with open("/proc/uptime") as f:
+            uptime_s = float(f.read().split()[0])
+        return max(0.0, uptime_s - start_ticks / os.sysconf("SC_CLK_TCK"))
+    except (OSError, ValueError, IndexError):
+        return 0.0
+
+
+def _pss_mb() -> float:
+    from fleet.process import pss_mb
+
+    return pss_mb()
 
 
 def _preload() -> None:
@@ -680,6 +759,8 @@ def _find_run(args: argparse.Namespace) -> tuple[str, str]:
             info = json.loads(path.read_text())
             pid = int(info["launcher_pid"])
             os.kill(pid, 0)
+            if not info.get("router_open"):
+                continue
         except (OSError, ValueError, KeyError):
             continue
         return args.connect or info["endpoint"], args.run or info["run"]

@@ -39,8 +39,10 @@ from typing import Any  # noqa: E402
 log = logging.getLogger("fleet.process")
 
 PR_SET_PDEATHSIG = 1
+NODE_NICE = 5  # node processes run this much nicer than the launcher
 POLL_S = 0.25  # longest blocking wait: stop flag and parent checks run at least this often
-STALL_LOG_S = 10.0  # log what a lockstep tick is still waiting for after this long
+STALL_LOG_S = 10.0
+DATA_POLL_S = (0.0002, 0.002)  # waiting for data (no wake-up): poll, backing off within this range  # log what a lockstep tick is still waiting for after this long
 
 
 def die_with_parent(parent_pid: int) -> None:
@@ -52,6 +54,18 @@ def die_with_parent(parent_pid: int) -> None:
         pass
     if os.getppid() != parent_pid:
         sys.exit(0)
+
+
+def pss_mb() -> float:
+    """This process's proportional set size in MB (NaN where /proc does not say)."""
+    try:
+        with open("/proc/self/smaps_rollup") as f:
+            for line in f:
+                if line.startswith("Pss:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return float("nan")
 
 
 class _Stop:
@@ -67,20 +81,23 @@ class _Stop:
 
 
 class RecorderNode:
-    """The recorder as a node: subscribes to every data topic, produces nothing, and forwards
-    each tick's messages to :class:`fleet.recorder.RerunSink` (``observe(k, msgs)`` gets the
-    messages published during tick ``k``)."""
+    """The recorder as a node: hears every data topic, says nothing, and hands each tick's
+    messages to :class:`fleet.recorder.RerunSink` (``observe(k, msgs)`` gets the messages
+    published during tick ``k``; they arrive with tick ``k + 1``)."""
 
     kind = "recorder"
     name = "recorder"
 
-    def __init__(self, s: Any, run_dir: Path, run_id: str, viewer: bool, url: str | None):
-        from fleet import keys
+    def __init__(self, s: Any, seed: int, run_dir: Path, run_id: str, info: dict[str, Any],
+                 viewer: bool, url: str | None):
+        import positioning.service  # noqa: F401  (registers the positioning messages)
+        import target.node  # noqa: F401
         from fleet.recorder import RerunSink
+        from fleet.runtime_messages import data_patterns
 
-        self.subscriptions = (keys.ROBOT_SIM, keys.ROBOT_TRUTH, keys.ROBOT_TELEMETRY, keys.ROBOT_STATS,
-                              keys.TARGET, keys.FIXES, keys.IMPAIR)
-        self.sink = RerunSink(s, rrd_path=run_dir / "recording.rrd", url=url, spawn_viewer=viewer, recording_id=run_id)
+        self.subscriptions = data_patterns()
+        self.sink = RerunSink(s, rrd_path=run_dir / "recording.rrd", url=url, spawn_viewer=viewer,
+                              recording_id=run_id, seed=seed, info=info)
 
     def tick(self, k: int, inbox: list[Any]) -> list[Any]:
         if k > 0:
@@ -104,16 +121,22 @@ class Host:
         self.is_recorder = node.kind == "recorder"
         self._wants_cache: dict[str, bool] = {}
         self._topic_cache: dict[tuple[int, int], str] = {}
+        self._wanted_cache: dict[Any, list[tuple[str, int]]] = {}
         self.bins: dict[int, dict[str, list[Any]]] = {}
         self.pending: list[Any] = []  # Tick messages not yet run
         self.totals: Counter[tuple[int, int]] = Counter()
         self.ticks_run = 0
         self.wait_s = 0.0
+        self.compute_s = 0.0
         self.rt: Any = None  # the realtime clock, with its deadline statistics
         self.final_tick = 0
         self.startup_s = 0.0
+        from fleet.runtime_messages import Tick
+        from fleet.transport import Received
+
         self._canonical = nodes.canonical
         self._m, self._keys = m, keys
+        self._Tick, self._Received = Tick, Received
         self.initial = [msg for msg in nodes.initial_inbox(s) if self.wants(m.topic_of(msg))]
 
     # -------------------------------------------------------------- helpers
@@ -140,14 +163,12 @@ class Host:
 
     def receive(self, timeout_s: float) -> None:
         """Wait up to ``timeout_s`` for samples and file them: ticks, data by stamp."""
-        from fleet.runtime_messages import Tick
-        from fleet.transport import Received
-
         t0 = time.perf_counter()
         got = self.bus.poll(min(timeout_s, POLL_S))
         self.wait_s += time.perf_counter() - t0
         if not got:
             self._check_parent()
+        Tick, Received = self._Tick, self._Received
         for item in got:
             if not isinstance(item, Received):
                 continue
@@ -176,14 +197,22 @@ class Host:
             return
         self.bus.publish(Done(self.nid, k, final, counts), k)
 
+    def wanted(self, manifest: tuple[tuple[int, int, int], ...]) -> list[tuple[str, int]]:
+        """The (topic, count) entries of a manifest this node subscribes to (cached: a run
+        has a handful of distinct manifests, e.g. with and without the radio's sims)."""
+        w = self._wanted_cache.get(manifest)
+        if w is None:
+            w = [(topic, c) for typ, rid, c in manifest if self.wants(topic := self.topic(typ, rid))]
+            if len(self._wanted_cache) > 64:
+                self._wanted_cache.clear()
+            self._wanted_cache[manifest] = w
+        return w
+
     def inputs(self, t: Any) -> list[Any] | None:
         """Tick ``t.tick``'s inbox if every message its manifest promises is here, else None."""
         b = self.bins.get(t.tick - 1, {})
         inbox: list[Any] = list(self.initial) if t.tick == 0 else []
-        for typ, rid, count in t.manifest:
-            topic = self.topic(typ, rid)
-            if not self.wants(topic):
-                continue
+        for topic, count in self.wanted(t.manifest):
             got = b.get(topic, ())
             if len(got) < count:
                 return None
@@ -201,9 +230,12 @@ class Host:
             del self.bins[st]
 
     def run_tick(self, k: int, inbox: list[Any]) -> None:
+        t0 = time.perf_counter()
         out = self.node.tick(k, inbox)
+        self.compute_s += time.perf_counter() - t0
         counts = self.send(out, k)
-        self.done(k, counts)
+        if self.clock == "lockstep":  # the realtime clock waits for nobody
+            self.done(k, counts)
         self.ticks_run += 1
 
     # -------------------------------------------------------------- clocks
@@ -211,7 +243,7 @@ class Host:
     def run(self) -> int:
         from fleet import keys
 
-        self.bus.subscribe(keys.CLOCK_TICK)
+        self.bus.subscribe(keys.CLOCK_TICK, wake=True)
         for pat in self.node.subscriptions:
             self.bus.subscribe(pat)
         token = self.bus.alive(self.node.name)
@@ -232,13 +264,18 @@ class Host:
     def lockstep(self) -> None:
         waiting_since = time.monotonic()
         logged = False
+        last_run = -1
+        backoff = DATA_POLL_S[0]
         while not self.stop.flag:
+            if not self.is_recorder and any(t.final for t in self.pending):
+                self.final_tick = next(t for t in self.pending if t.final).tick  # stop now
+                return
             while self.pending:
                 t = self.pending[0]
-                if t.final:
-                    self.final_tick = t.tick
-                    if self.is_recorder:  # the recorder still logs the last tick
+                if t.final:  # the recorder logs every tick up to the last one completed
+                    if t.tick > last_run:
                         self._drain_for(t, 10.0)
+                    self.final_tick = t.tick
                     return
                 inbox = self.inputs(t)
                 if inbox is None:
@@ -247,16 +284,22 @@ class Host:
                 self.run_tick(t.tick, inbox)
                 self.prune(t.tick)
                 self.final_tick = t.tick + 1
+                last_run = t.tick
                 waiting_since, logged = time.monotonic(), False
-            if self.pending and not logged and time.monotonic() - waiting_since > STALL_LOG_S:
-                log.warning("tick %d still waiting for: %s", self.pending[0].tick, self.missing(self.pending[0]))
-                logged = True
-            self.receive(POLL_S)
+                backoff = DATA_POLL_S[0]
+            if self.pending:  # the tick is here, some of its inputs are still on their way
+                if not logged and time.monotonic() - waiting_since > STALL_LOG_S:
+                    log.warning("tick %d still waiting for: %s", self.pending[0].tick, self.missing(self.pending[0]))
+                    logged = True
+                self.receive(backoff)
+                backoff = min(2 * backoff, DATA_POLL_S[1])
+            else:
+                self.receive(POLL_S)
 
     def _drain_for(self, t: Any, timeout_s: float) -> None:
         deadline = time.monotonic() + timeout_s
         while (inbox := self.inputs(t)) is None and time.monotonic() < deadline and not self.stop.flag:
-            self.receive(deadline - time.monotonic())
+            self.receive(DATA_POLL_S[1])
         if inbox is not None:
             self.node.tick(t.tick, inbox)
 
@@ -296,7 +339,7 @@ class Host:
         if self.is_recorder:  # the last tick's messages are still on their way
             deadline = time.time() + 2 * period
             while time.time() < deadline:
-                self.receive(deadline - time.time())
+                self.receive(max(deadline - time.time(), 1e-4))
             k = self.s.ticks
             inbox = [msg for st in sorted(self.bins) for msgs in self.bins[st].values() for msg in msgs]
             self.node.tick(k, self._canonical(inbox))
@@ -308,8 +351,8 @@ class Host:
         counts = list(self.send(self.node.finish(), k))
         ru = resource.getrusage(resource.RUSAGE_SELF)
         misses, late_s = (self.rt.misses, self.rt.max_late_s) if self.rt is not None else (0, 0.0)
-        report = NodeReport(self.nid, self.ticks_run, ru.ru_utime + ru.ru_stime, ru.ru_maxrss / 1024.0,
-                            self.bus.malformed, misses, late_s * 1e3, self.wait_s, self.startup_s)
+        report = NodeReport(self.nid, self.ticks_run, ru.ru_utime + ru.ru_stime, ru.ru_maxrss / 1024.0, pss_mb(),
+                            self.bus.malformed, misses, late_s * 1e3, self.wait_s, self.compute_s, self.startup_s)
         counts += self.send([report], k)
         totals = tuple((t, r, n) for (t, r), n in sorted(self.totals.items()))
         self.done(k, totals, final=True)
@@ -319,7 +362,8 @@ class Host:
 
 def _build(kind: str, index: int, s: Any, cfg: dict[str, Any], run_dir: Path) -> Any:
     if kind == "recorder":
-        return RecorderNode(s, run_dir, cfg["run"], bool(cfg.get("viewer")), cfg.get("rerun_url"))
+        info = {"transport": "zenoh", "clock": cfg["clock"], "rate": cfg.get("rate", 1.0), "run": cfg["run"]}
+        return RecorderNode(s, int(cfg["seed"]), run_dir, cfg["run"], info, bool(cfg.get("viewer")), cfg.get("rerun_url"))
     from fleet import nodes
 
     return nodes.build(kind, s, int(cfg["seed"]), index)
@@ -332,6 +376,10 @@ def host_main(run_dir: Path, kind: str, index: int, parent_pid: int, s: Any = No
     launcher's validated copy); otherwise it is read from ``scenario.json``."""
     die_with_parent(parent_pid)
     stop = _Stop()
+    try:  # the launcher (router, clock, collector) is everyone's critical path: it goes first
+        os.nice(NODE_NICE)
+    except OSError:
+        pass
     _set_name(f"fleet:{kind}{index if kind == 'robot' else ''}")
     logging.basicConfig(level=logging.INFO, stream=sys.stderr, force=True,
                         format="%(asctime)s.%(msecs)03d %(levelname)s %(name)s: %(message)s", datefmt="%H:%M:%S")
@@ -348,7 +396,16 @@ def host_main(run_dir: Path, kind: str, index: int, parent_pid: int, s: Any = No
     with transport.open_session(transport.client_config([cfg["endpoint"]]), timeout_s=60.0) as session:
         bus = transport.Bus(session, cfg["run"])
         host = Host(node, node_id(kind, index), s, bus, clock=cfg["clock"], stop=stop, parent_pid=parent_pid)
-        return host.run()
+        prof_dir = os.environ.get("FLEET_PROFILE")  # development aid: cProfile every node
+        if not prof_dir:
+            return host.run()
+        import cProfile
+
+        prof = cProfile.Profile(time.process_time)  # CPU time: waiting and descheduling excluded
+        try:
+            return prof.runcall(host.run)
+        finally:
+            prof.dump_stats(str(Path(prof_dir) / f"{node.name.replace('/', '-')}.prof"))
 
 
 def _set_name(name: str) -> None:

@@ -49,6 +49,18 @@ def manifest_entry(msg: Any) -> tuple[int, int]:
     return (msg.TYPE, getattr(msg, "robot_id", -1) if "{" in msg.TOPIC else -1)
 
 
+def registered_types() -> list[type]:
+    """Every registered message class (the codec registry of :mod:`fleet.messages`)."""
+    return [c.cls for _, c in sorted(m._BY_ID.items())]
+
+
+def data_patterns() -> tuple[str, ...]:
+    """Subscription patterns of every registered message but the runtime's own (a recorder
+    that hears everything the nodes say)."""
+    own = {Tick.TYPE, Done.TYPE, NodeReport.TYPE}
+    return tuple(sorted({keys.pattern(c.TOPIC) for c in registered_types() if c.TYPE not in own}))
+
+
 def merge(parts: Iterable[Manifest]) -> Manifest:
     """Sum several manifests into one, sorted (the same bytes whatever order they came in)."""
     tot: dict[tuple[int, int], int] = {}
@@ -108,8 +120,10 @@ class NodeReport(_NodeTopic):
     ticks: int  # ticks run
     cpu_s: float  # process CPU time (user + system)
     rss_mb: float  # peak resident set size
+    pss_mb: float  # proportional set size at the end (shared pages split among their users)
     malformed: int  # payloads dropped: undecodable, wrong sender, missing stamp
     deadline_misses: int  # realtime: ticks that ended after the next tick was due
     max_lateness_ms: float  # realtime: worst overrun of a tick's deadline
     wait_s: float  # wall time spent waiting for the clock and for inputs
+    compute_s: float  # wall time spent inside the node's tick() and finish()
     startup_s: float  # from process start to ready (subscribed, token declared)

@@ -8,9 +8,9 @@ Multicast scouting and gossip are off; only explicit endpoints are used.
 :class:`Bus` is what a process sees of it. Nodes speak in topics; :func:`key` maps a topic to
 its key expression (the one place to add spatial cells later). Every data sample carries an
 8-byte *stamp* attachment, the tick it was published in, so a receiver can sort samples by
-tick whatever order they arrive in. Subscribers use direct callbacks (no Python thread per
-subscriber) that only queue the sample; decoding and validation happen in the node's own
-loop, in :meth:`Bus.poll`. A sample that does not decode, does not belong on its key or has a
+tick whatever order they arrive in. Data subscribers use FIFO channels that Zenoh fills
+without the GIL; the node's own loop drains them in :meth:`Bus.poll`, where decoding and
+validation happen; only the few messages a loop waits for (clock ticks, dones) wake it. A sample that does not decode, does not belong on its key or has a
 bad stamp is counted in :attr:`Bus.malformed` and dropped; it never raises.
 """
 
@@ -23,8 +23,7 @@ import socket
 import struct
 import time
 from collections import Counter
-from dataclasses import dataclass
-from typing import Any, Iterable
+from typing import Any, Iterable, NamedTuple
 
 import zenoh
 
@@ -33,6 +32,7 @@ from fleet import messages as m
 
 log = logging.getLogger("fleet.transport")
 
+FIFO_CAPACITY = 1 << 16  # samples a subscriber holds before Zenoh waits (never, if drained)
 _STAMP = struct.Struct("<q")
 _AT = struct.Struct("<d")
 
@@ -108,8 +108,7 @@ def read_stamp(att: bytes | None) -> int | None:
 # ----------------------------------------------------------------------------- the bus
 
 
-@dataclass(frozen=True)
-class Received:
+class Received(NamedTuple):
     """A decoded, validated sample: its topic, the message, the tick it was published in."""
 
     topic: str
@@ -117,8 +116,7 @@ class Received:
     stamp: int | None
 
 
-@dataclass(frozen=True)
-class Request:
+class Request(NamedTuple):
     """A tool's request to forward control message ``msg`` on ``topic`` at sim time ``at_s``."""
 
     topic: str
@@ -126,8 +124,7 @@ class Request:
     at_s: float | None
 
 
-@dataclass(frozen=True)
-class Presence:
+class Presence(NamedTuple):
     """A liveliness change: node ``name`` appeared (``alive``) or went away."""
 
     name: str
@@ -149,6 +146,7 @@ class Bus:
         self.session, self.run = session, run
         self._q: queue.SimpleQueue[tuple[int, Any]] = queue.SimpleQueue()
         self._subs: list[Any] = []
+        self._fifos: list[Any] = []  # data subscribers with FIFO channels, drained by poll()
         self._pubs: dict[str, zenoh.Publisher] = {}
         self._types: dict[str, type | None] = {}
         self.malformed = 0
@@ -158,15 +156,27 @@ class Bus:
 
     # -------------------------------------------------------------- declarations
 
-    def subscribe(self, pattern: str) -> None:
-        """Receive every sample on topics matching ``pattern`` (see :mod:`fleet.keys`)."""
-        q = self._q
+    def subscribe(self, pattern: str, wake: bool = False) -> None:
+        """Receive every sample on topics matching ``pattern`` (see :mod:`fleet.keys`).
 
-        def on_sample(sample: zenoh.Sample) -> None:
-            q.put((0, sample))
+        Data goes into a FIFO channel that Zenoh fills without the GIL and :meth:`poll`
+        drains, so a busy node never stalls Zenoh's threads (a direct callback would make
+        them wait for the GIL: throughput collapses and, in the launcher, the router stalls
+        for everyone). ``wake``: a callback run on a Python thread instead, which also
+        ends a waiting :meth:`poll`; for the few messages a loop waits for (ticks, dones).
+        """
+        k = key(self.run, pattern)
+        if wake:
+            q = self._q
 
-        cb = zenoh.handlers.Callback(on_sample, indirect=False)
-        self._subs.append(self.session.declare_subscriber(key(self.run, pattern), cb))
+            def on_sample(sample: zenoh.Sample) -> None:
+                q.put((0, sample))
+
+            self._subs.append(self.session.declare_subscriber(k, zenoh.handlers.Callback(on_sample)))
+        else:
+            sub = self.session.declare_subscriber(k, zenoh.handlers.FifoChannel(FIFO_CAPACITY))
+            self._subs.append(sub)
+            self._fifos.append(sub)
 
     def accept_requests(self) -> None:
         """Receive :class:`Request` items: control messages tools ask to be forwarded."""
@@ -175,8 +185,8 @@ class Bus:
         def on_request(sample: zenoh.Sample) -> None:
             q.put((2, sample))
 
-        cb = zenoh.handlers.Callback(on_request, indirect=False)
-        self._subs.append(self.session.declare_subscriber(key(self.run, keys.request_topic("**")), cb))
+        self._subs.append(self.session.declare_subscriber(key(self.run, keys.request_topic("**")),
+                                                          zenoh.handlers.Callback(on_request)))
 
     def watch_liveliness(self) -> None:
         """Receive :class:`Presence` events for every node of the run (current ones included)."""
@@ -185,8 +195,8 @@ class Bus:
         def on_token(sample: zenoh.Sample) -> None:
             q.put((1, sample))
 
-        cb = zenoh.handlers.Callback(on_token, indirect=False)
-        self._subs.append(self.session.liveliness().declare_subscriber(keys.liveliness_pattern(self.run), cb, history=True))
+        self._subs.append(self.session.liveliness().declare_subscriber(
+            keys.liveliness_pattern(self.run), zenoh.handlers.Callback(on_token), history=True))
 
     def alive(self, name: str) -> zenoh.LivelinessToken:
         """Declare this node alive; the token vanishes with the process (even on SIGKILL)."""
@@ -216,15 +226,19 @@ class Bus:
     # -------------------------------------------------------------- receiving
 
     def poll(self, timeout_s: float | None = 0.0) -> list[Received | Presence | Request]:
-        """Everything that arrived, decoded and validated; waits up to ``timeout_s`` for the
-        first item (``None``: forever, ``0``: not at all)."""
+        """Everything that has arrived, decoded and validated. If nothing has, wait up to
+        ``timeout_s`` (``None``: forever) for a *wake* item (see :meth:`subscribe`), then
+        collect what arrived meanwhile; data alone does not end the wait."""
         out: list[Received | Presence | Request] = []
+        self._drain(out)
         try:
-            if timeout_s == 0.0:
+            if out or not timeout_s:
                 item = self._q.get_nowait()
             else:
                 item = self._q.get(timeout=timeout_s)
         except queue.Empty:
+            if not out and timeout_s:
+                self._drain(out)
             return out
         while True:
             kind, sample = item
@@ -234,7 +248,16 @@ class Bus:
             try:
                 item = self._q.get_nowait()
             except queue.Empty:
-                return out
+                break
+        self._drain(out)
+        return out
+
+    def _drain(self, out: list[Any]) -> None:
+        for sub in self._fifos:
+            while (sample := sub.try_recv()) is not None:
+                got = self._accept(sample)
+                if got is not None:
+                    out.append(got)
 
     def _presence(self, sample: zenoh.Sample) -> Presence | None:
         try:

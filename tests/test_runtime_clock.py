@@ -1,0 +1,243 @@
+"""The runtime's transport-free parts: node ids, manifests, the lockstep barrier, the
+realtime clock and a node host's input counting (driven with a fake bus)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from fleet import keys
+from fleet import messages as m
+from fleet import runtime_messages as rm
+from fleet.clock import Lockstep, Realtime
+from fleet.process import Host
+from fleet.transport import Received
+
+
+def test_node_ids_round_trip():
+    assert rm.node_id("target") == 0 and rm.node_id("positioning") == 1
+    assert rm.node_id("robot", 7) == 9 and rm.node_name(9) == "robot/7"
+    assert rm.node_name(rm.RECORDER_NODE) == "recorder"
+    for kind, i in (("target", 0), ("positioning", 0), ("robot", 0), ("robot", 41)):
+        nid = rm.node_id(kind, i)
+        assert rm.node_name(nid) == ("robot/%d" % i if kind == "robot" else kind)
+
+
+def test_runtime_messages_codec_and_sender_check():
+    d = rm.Done(5, 12, False, ((m.SimState.TYPE, 3, 1), (m.Truth.TYPE, 3, 1)))
+    assert m.decode(m.encode(d)) == d
+    assert m.topic_of(d) == "clock/done/5"
+    assert m.check_sender("clock/done/5", d) and not m.check_sender("clock/done/6", d)
+    t = rm.Tick(3, False, 0.0, 1.0, ((m.TargetState.TYPE, -1, 1),))
+    assert m.decode(m.encode(t)) == t and m.check_sender(keys.CLOCK_TICK, t)
+    r = rm.NodeReport(2, 100, 1.5, 80.0, 30.0, 0, 0, 0.0, 0.3, 0.25, 0.2)
+    assert m.decode(m.encode(r)) == r and m.topic_of(r) == "runtime/2/report"
+
+
+def test_manifest_topics_and_merge():
+    sim = m.SimState(3, 1, 0.05, 0, 0, 0, 0, 0, 0, 0)
+    tgt = m.TargetState(1, 0.05, 0, 0, 0, 1, 0)
+    assert rm.manifest_entry(sim) == (m.SimState.TYPE, 3)
+    assert rm.manifest_entry(tgt) == (m.TargetState.TYPE, -1)
+    assert rm.manifest_topic(*rm.manifest_entry(sim)) == m.topic_of(sim)
+    assert rm.manifest_topic(*rm.manifest_entry(tgt)) == m.topic_of(tgt)
+    a = ((1, 3, 1), (2, 3, 1))
+    b = ((2, 3, 2), (4, -1, 1))
+    assert rm.merge([a, b]) == rm.merge([b, a]) == ((1, 3, 1), (2, 3, 3), (4, -1, 1))
+
+
+def test_lockstep_barrier_waits_for_every_member():
+    ls = Lockstep(ticks=3, members={0, 1, 2}, tick_s=0.05)
+    step = ls.start()
+    assert step.tick.tick == 0 and not step.tick.final and step.tick.manifest == ()
+    assert ls.on_done(rm.Done(0, 0, False, ((4, -1, 1),))) is None
+    assert ls.on_done(rm.Done(1, 0, False, ())) is None
+    assert ls.on_done(rm.Done(1, 0, False, ())) is None  # a duplicate changes nothing
+    assert ls.on_done(rm.Done(2, 1, False, ())) is None  # the wrong tick is ignored
+    step = ls.on_done(rm.Done(2, 0, False, ((1, 0, 1), (2, 0, 1))))
+    assert step.tick.tick == 1 and step.tick.manifest == ((1, 0, 1), (2, 0, 1), (4, -1, 1))
+    for n in (0, 1, 2):
+        step = ls.on_done(rm.Done(n, 1, False, ())) or step
+    assert step.tick.tick == 2
+    for n in (0, 1, 2):
+        step = ls.on_done(rm.Done(n, 2, False, ())) or step
+    assert step.tick.final and step.tick.tick == 3 and ls.finished and ls.completed == 3
+
+
+def test_lockstep_drops_a_dead_node():
+    ls = Lockstep(ticks=10, members={0, 1, 2}, tick_s=0.05)
+    ls.start()
+    ls.on_done(rm.Done(0, 0, False, ()))
+    ls.on_done(rm.Done(2, 0, False, ((1, 0, 1),)))
+    step = ls.drop(1)  # node 1 dies mid-tick: the barrier completes without it
+    assert step.tick.tick == 1 and step.tick.manifest == ((1, 0, 1),)
+    assert ls.members == {0, 2}
+
+
+def test_lockstep_forwards_control_messages_at_their_tick():
+    ls = Lockstep(ticks=100, members={0}, tick_s=0.05)
+    imp = m.Impair(loss=0.5)
+    ls.request(imp, at_s=0.1)  # tick 2
+    step = ls.start()
+    assert step.controls == ()
+    step = ls.on_done(rm.Done(0, 0, False, ()))
+    assert step.tick.tick == 1 and step.controls == ()
+    step = ls.on_done(rm.Done(0, 1, False, ()))
+    assert step.tick.tick == 2 and step.controls == (imp,)
+    assert step.tick.manifest == ((m.Impair.TYPE, -1, 1),)
+    ls.request(imp)  # as soon as possible: the next tick
+    step = ls.on_done(rm.Done(0, 2, False, ()))
+    assert step.tick.tick == 3 and step.controls == (imp,)
+    assert [k for k, _ in ls.forwarded] == [2, 3]
+
+
+def test_lockstep_stop_and_cut():
+    ls = Lockstep(ticks=100, members={0, 1}, tick_s=0.05)
+    ls.start()
+    ls.on_done(rm.Done(0, 0, False, ()))
+    assert ls.stop() is None  # the tick in flight completes first
+    step = ls.on_done(rm.Done(1, 0, False, ()))
+    assert step.tick.final and step.tick.tick == 1 and ls.completed == 1
+    ls = Lockstep(ticks=100, members={0, 1}, tick_s=0.05)
+    ls.start()
+    ls.on_done(rm.Done(0, 0, False, ()))
+    step = ls.cut()
+    assert step.tick.final and step.tick.tick == 0 and ls.completed == 0
+
+
+def test_realtime_clock():
+    rt = Realtime(epoch_s=100.0, tick_s=0.05, rate=2.0)
+    assert rt.period_s == pytest.approx(0.025)
+    assert rt.due(4) == pytest.approx(100.1)
+    assert rt.tick_at(99.0) == -1 and rt.tick_at(100.0) == 0 and rt.tick_at(100.051) == 2
+    rt.ended(0, 100.02)  # before tick 1 was due: on time
+    assert rt.misses == 0
+    rt.ended(1, 100.06)  # tick 2 was due at 100.05
+    assert rt.misses == 1 and rt.max_late_s == pytest.approx(0.01)
+
+
+# ----------------------------------------------------------------------------- a host on a fake bus
+
+
+class FakeBus:
+    def __init__(self):
+        self.inbox: list[Received] = []
+        self.sent: list[tuple[m.Message, int | None]] = []
+        self.malformed = 0
+
+    def poll(self, timeout_s):
+        out, self.inbox = self.inbox, []
+        return out
+
+    def publish(self, msg, k=None):
+        self.sent.append((msg, k))
+        return m.topic_of(msg)
+
+    def drop(self, reason, key):
+        self.malformed += 1
+
+
+class EchoNode:
+    """Subscribes to robot sims; returns one SimState per tick and records its inboxes."""
+
+    kind = "robot"
+
+    def __init__(self, rid):
+        self.name, self.rid = f"robot/{rid}", rid
+        self.subscriptions = (keys.ROBOT_SIM,)
+        self.inboxes: list[list[m.Message]] = []
+
+    def tick(self, k, inbox):
+        self.inboxes.append(inbox)
+        return [m.SimState(self.rid, k + 1, 0.0, 0, 0, 0, 0, 0, 0, 0), m.Truth(self.rid, k + 1, 0.0, 0, 0, 0, 0, 0)]
+
+    def finish(self):
+        return []
+
+
+class _Stop:
+    flag = False
+
+
+def _sim(rid, k):
+    return m.SimState(rid, k + 1, 0.0, float(rid), 0, 0, 0, 0, 0, 0)
+
+
+def test_host_waits_for_the_manifest_whatever_the_arrival_order(monkeypatch):
+    import os
+
+    from fleet.scenario import load
+
+    s = load("ch4-flock-30").replace(run={"robots": 3, "duration_s": 1.0})
+    bus, node = FakeBus(), EchoNode(0)
+    host = Host(node, rm.node_id("robot", 0), s, bus, clock="lockstep", stop=_Stop(), parent_pid=os.getppid())
+    # tick 0: nothing listed; the initial inbox (target state) is not a robot topic here
+    host.pending.append(rm.Tick(0, False, 0.0, 1.0, ()))
+    inbox = host.inputs(host.pending[0])
+    assert inbox == []
+    # tick 1 says robots 1 and 2 each sent one sim in tick 0, and robot 2 one truth (not wanted)
+    t1 = rm.Tick(1, False, 0.0, 1.0, ((m.SimState.TYPE, 1, 1), (m.SimState.TYPE, 2, 1), (m.Truth.TYPE, 2, 1)))
+    bus.inbox = [Received("robot/2/sim", _sim(2, 0), 0)]  # robot 1's sim is late
+    host.receive(0.0)
+    assert host.inputs(t1) is None
+    bus.inbox = [Received("robot/1/sim", _sim(1, 1), 1)]  # tick-1 data of a fast node: not for tick 1
+    host.receive(0.0)
+    assert host.inputs(t1) is None and "robot/1/sim 0/1" in host.missing(t1)
+    bus.inbox = [Received("robot/1/sim", _sim(1, 0), 0)]
+    host.receive(0.0)
+    inbox = host.inputs(t1)
+    assert [msg.robot_id for msg in inbox] == [1, 2]  # canonical order, not arrival order
+    # a sample without a stamp is dropped and counted
+    bus.inbox = [Received("robot/1/sim", _sim(1, 0), None)]
+    host.receive(0.0)
+    assert bus.malformed == 1
+
+
+def test_host_stops_at_a_final_tick_even_with_a_tick_waiting():
+    import os
+
+    from fleet.scenario import load
+
+    s = load("ch4-flock-30").replace(run={"robots": 2, "duration_s": 1.0})
+    bus, node = FakeBus(), EchoNode(0)
+    host = Host(node, rm.node_id("robot", 0), s, bus, clock="lockstep", stop=_Stop(), parent_pid=os.getppid())
+    bus.inbox = [Received(keys.CLOCK_TICK, rm.Tick(0, False, 0.0, 1.0, ((m.SimState.TYPE, 1, 1),)), None),
+                 Received(keys.CLOCK_TICK, rm.Tick(0, True, 0.0, 1.0, ()), None)]
+    host.lockstep()  # tick 0 never gets its input: the run was cut
+    assert node.inboxes == [] and host.final_tick == 0
+
+
+def test_host_runs_ticks_and_reports_counts():
+    import os
+
+    from fleet.scenario import load
+
+    s = load("ch4-flock-30").replace(run={"robots": 2, "duration_s": 0.1})  # 2 ticks
+    bus, node = FakeBus(), EchoNode(0)
+    host = Host(node, rm.node_id("robot", 0), s, bus, clock="lockstep", stop=_Stop(), parent_pid=os.getppid())
+    bus.inbox = [Received(keys.CLOCK_TICK, rm.Tick(1, False, 0.0, 1.0, ((m.SimState.TYPE, 0, 1),)), None),
+                 Received(keys.CLOCK_TICK, rm.Tick(0, False, 0.0, 1.0, ()), None)]
+    bus.inbox.reverse()  # tick 0 first; tick 1 waits for the sim below
+
+    def poll(timeout_s):  # the coordinator: the final tick only after done(1)
+        out, bus.inbox = bus.inbox, []
+        if not out and any(isinstance(x, rm.Done) and x.tick == 1 for x, _ in bus.sent):
+            out = [Received(keys.CLOCK_TICK, rm.Tick(2, True, 0.0, 1.0, ()), None)]
+        elif not out and any(isinstance(x, rm.Done) and x.tick == 0 for x, _ in bus.sent):
+            out = [Received("robot/0/sim", _sim(0, 0), 0)]
+        return out
+
+    bus.poll = poll
+    host.lockstep()
+    host.finish()
+    assert len(node.inboxes) == 2 and [x.robot_id for x in node.inboxes[1]] == [0]
+    dones = [msg for msg, _ in bus.sent if isinstance(msg, rm.Done)]
+    assert [(d.tick, d.final) for d in dones] == [(0, False), (1, False), (2, True)]
+    assert dones[0].counts == ((m.SimState.TYPE, 0, 1), (m.Truth.TYPE, 0, 1))
+    totals = dict(((t, r), c) for t, r, c in dones[-1].counts)
+    assert totals[(m.SimState.TYPE, 0)] == 2 and totals[(rm.NodeReport.TYPE, rm.node_id("robot", 0))] == 1
+    stamps = {k for msg, k in bus.sent if isinstance(msg, m.SimState)}
+    assert stamps == {0, 1}
+    report = [msg for msg, _ in bus.sent if isinstance(msg, rm.NodeReport)][0]
+    assert report.ticks == 2 and math.isfinite(report.cpu_s)

@@ -1,0 +1,314 @@
+"""The multi-process runtime tested as processes: launch, signal, check exit codes, summaries,
+equivalence with the in-process runner, and that no child process survives."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, Iterator
+
+import pytest
+
+from fleet import inproc, keys
+from fleet import messages as m
+from fleet import scenario as sc
+from fleet import transport as tr
+
+pytestmark = pytest.mark.slow
+
+ROOT = Path(__file__).resolve().parents[1]
+LAUNCH = [sys.executable, str(ROOT / "launch.py")]
+FLEET = [sys.executable, "-c", "import sys; from fleet.cli import main; sys.exit(main(sys.argv[1:]))"]
+
+
+class Launched:
+    """A launcher subprocess writing into ``tmp/run``; stdout and stderr go to files."""
+
+    def __init__(self, tmp: Path, args: list[str], env: dict[str, str] | None = None):
+        self.dir = tmp / "run"
+        self.summary_path = tmp / "summary.json"
+        self.out_path, self.err_path = tmp / "launcher.out", tmp / "launcher.err"
+        cmd = LAUNCH + args + ["--out", str(self.dir), "--summary-json", str(self.summary_path)]
+        with open(self.out_path, "w") as out, open(self.err_path, "w") as err:
+            self.proc = subprocess.Popen(cmd, stdout=out, stderr=err, cwd=tmp, env={**os.environ, **(env or {})})
+        self._pids: dict[str, int] = {}
+
+    def info(self, timeout_s: float = 60.0) -> dict[str, Any]:
+        """run.json once the router is open (children have their PIDs by then)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            try:
+                info = json.loads((self.dir / "run.json").read_text())
+                if info.get("router_open"):
+                    self._pids = info["children"]
+                    return info
+            except (OSError, ValueError):
+                pass
+            assert self.proc.poll() is None, f"launcher exited early: {self.err()}"
+            time.sleep(0.05)
+        raise AssertionError("the launcher did not open its router in time")
+
+    def child_pids(self) -> dict[str, int]:
+        if not self._pids:
+            self.info()
+        return self._pids
+
+    def wait(self, timeout_s: float = 240.0) -> int:
+        return self.proc.wait(timeout=timeout_s)
+
+    def err(self) -> str:
+        return self.err_path.read_text()
+
+    def out(self) -> str:
+        return self.out_path.read_text()
+
+    def summary(self) -> dict[str, Any]:
+        return json.loads(self.summary_path.read_text())
+
+    def cleanup(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        for pid in self._pids.values():
+            if _running(pid):
+                os.kill(pid, signal.SIGKILL)
+
+
+@contextmanager
+def launched(tmp: Path, *args: str, env: dict[str, str] | None = None) -> Iterator[Launched]:
+    run = Launched(tmp, list(args), env)
+    try:
+        yield run
+    finally:
+        run.cleanup()
+
+
+def _running(pid: int) -> bool:
+    """True if the process exists and is not a zombie (a zombie is dead, only not reaped yet)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _gone(pids: dict[str, int], timeout_s: float = 10.0) -> list[str]:
+    """Names of the processes still running after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        alive = [n for n, p in pids.items() if _running(p)]
+        if not alive or time.monotonic() >= deadline:
+            return alive
+        time.sleep(0.05)
+
+
+def _wait_tick(info: dict[str, Any], k: int, timeout_s: float = 120.0) -> int:
+    """Listen to the run's clock until a tick >= k (or the start message) goes by."""
+    from fleet.runtime_messages import Tick
+
+    with tr.open_session(tr.client_config([info["endpoint"]])) as session:
+        bus = tr.Bus(session, info["run"])
+        bus.subscribe(keys.CLOCK_TICK)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            for item in bus.poll(0.1):
+                if isinstance(item.msg, Tick) and (item.msg.tick >= k or item.msg.epoch_s > 0):
+                    return item.msg.tick
+    raise AssertionError(f"tick {k} never came")
+
+
+def _inproc_sha(robots: int, duration_s: float, inject: dict[int, list[m.Message]] | None = None, **radio: float) -> str:
+    s = sc.load("ch4-flock-30").replace(run={"robots": robots, "duration_s": duration_s}, **({"radio": radio} if radio else {}))
+    rec, _ = inproc.run(s, s.run.seed, inject=inject)
+    return rec.sha256()
+
+
+# ----------------------------------------------------------------------------- lockstep == in-process
+
+
+def test_lockstep_equals_inproc_with_loss_and_latency(tmp_path):
+    """Acceptance: ch4-flock, 10 robots, 20 s, 20 % loss, 50 ms latency: the same trajectory."""
+    args = ["ch4-flock-30", "--robots", "10", "--duration-s", "20", "--loss", "0.2", "--latency-ms", "50", "--no-record"]
+    with launched(tmp_path, *args) as run:
+        pids = run.child_pids()
+        assert run.wait() == 0, run.err()
+        summ = run.summary()
+        assert _gone(pids, 0.0) == []  # reaped before the launcher exited
+    assert summ["trajectory_sha256"] == _inproc_sha(10, 20.0, loss=0.2, latency_ms=50.0)
+    assert summ["transport"] == "zenoh" and summ["clock"] == "lockstep"
+    assert summ["ticks_completed"] == 400 and summ["interrupted"] is False
+    assert summ["robots_crashed"] == 0 and summ["malformed_dropped"] == 0
+    assert summ["processes"] == 12 and summ["radio_dropped_loss"] > 0
+    assert "trajectory_sha256" in run.out()
+    logs = sorted(p.name for p in run.dir.glob("*.log"))
+    assert logs == sorted(["target.log", "positioning.log"] + [f"robot-{i}.log" for i in range(10)])
+
+
+def test_thirty_robot_processes_complete_ch4_flock_30_and_meet_its_acceptance(tmp_path):
+    """Acceptance: the full scenario (30 robots, 60 s, seed 0) as 32 node processes, lockstep."""
+    with launched(tmp_path, "ch4-flock-30", "--no-record") as run:
+        assert run.wait(600) == 0, run.err()
+        summ = run.summary()
+    s = sc.load("ch4-flock-30")
+    assert summ["processes"] == 32 and summ["ticks_completed"] == s.ticks and summ["robots_crashed"] == 0
+    assert summ["collisions_robot_robot"] == 0 and summ["collisions_robot_target"] == 0
+    assert summ["min_simulator_distance_m"] >= s.flocking.r_c_m
+    assert summ["final_components"] == 1
+    assert summ["final_speed_mismatch_mps"] < 0.05 * s.target.speed_mps
+    assert summ["max_tracking_error_m"] < s.design.d_e_m
+    assert s.flocking.r_i_m <= s.radio.range_m - 2 * s.design.d_e_m
+
+
+def test_live_impair_applies_at_its_tick_like_inproc_inject(tmp_path):
+    imp = m.Impair(loss=0.5, latency_ms=100.0)
+    with launched(tmp_path, "--robots", "5", "--duration-s", "10", "--no-record") as run:
+        info = run.info()
+        tr.send_control(imp, connect=info["endpoint"], run=info["run"], at_s=2.0)
+        assert run.wait() == 0, run.err()
+        summ = run.summary()
+    assert summ["live_changes"] == 1
+    k = int(summ["live_change_ticks"])
+    assert k == 40  # requested before tick 0 (the nodes were still starting): exactly at 2.0 s
+    assert summ["trajectory_sha256"] == _inproc_sha(5, 10.0, inject={k: [imp]})
+    assert summ["trajectory_sha256"] != _inproc_sha(5, 10.0)
+
+
+def test_exec_spawned_children_give_the_same_run(tmp_path):
+    with launched(tmp_path, "--robots", "3", "--duration-s", "3", "--no-record", env={"FLEET_SPAWN": "exec"}) as run:
+        pids = run.child_pids()
+        assert run.wait() == 0, run.err()
+        summ = run.summary()
+        assert _gone(pids, 0.0) == []
+    assert summ["trajectory_sha256"] == _inproc_sha(3, 3.0)
+
+
+# ----------------------------------------------------------------------------- hygiene
+
+
+def test_sigint_stops_everything_and_still_summarises(tmp_path):
+    with launched(tmp_path, "--robots", "4", "--duration-s", "120", "--no-record") as run:
+        info = run.info()
+        pids = run.child_pids()
+        _wait_tick(info, 30)
+        run.proc.send_signal(signal.SIGINT)
+        assert run.wait(60) == 0, run.err()
+        summ = run.summary()
+        assert _gone(pids, 0.0) == []
+    k = summ["ticks_completed"]
+    assert summ["interrupted"] is True and 30 <= k < 2400
+    assert summ["duration_s"] == pytest.approx(k * 0.05)
+    # the ticks that were run are the in-process run of that length
+    assert summ["trajectory_sha256"] == _inproc_sha(4, k * 0.05)
+    assert "trajectory_sha256" in run.out()
+
+
+def test_sigterm_in_realtime_stops_everything(tmp_path):
+    with launched(tmp_path, "--robots", "3", "--duration-s", "60", "--clock", "realtime", "--no-record") as run:
+        info = run.info()
+        pids = run.child_pids()
+        _wait_tick(info, 0)
+        time.sleep(1.0)
+        run.proc.send_signal(signal.SIGTERM)
+        assert run.wait(60) == 0, run.err()
+        summ = run.summary()
+        assert _gone(pids, 0.0) == []
+    assert summ["clock"] == "realtime" and summ["interrupted"] is True
+    assert 0 < summ["ticks_completed"] < 1200
+    for key in ("deadline_misses", "deadline_miss_rate", "max_lateness_ms", "real_time_factor", "rate", "cpu_s_robot_mean", "rss_mb_robot_mean"):
+        assert key in summ
+
+
+def test_sigkill_of_the_launcher_takes_the_children_down(tmp_path):
+    with launched(tmp_path, "--robots", "3", "--duration-s", "60", "--clock", "realtime", "--no-record") as run:
+        info = run.info()
+        pids = run.child_pids()
+        assert len(pids) == 5
+        _wait_tick(info, 0)
+        run.proc.kill()
+        run.proc.wait()
+        assert _gone(pids) == []
+
+
+# ----------------------------------------------------------------------------- faults
+
+
+def test_a_robot_killed_mid_run_does_not_stop_the_others(tmp_path):
+    with launched(tmp_path, "--robots", "5", "--duration-s", "20", "--no-record") as run:
+        info = run.info()
+        pids = run.child_pids()
+        _wait_tick(info, 40)
+        os.kill(pids["robot/2"], signal.SIGKILL)
+        assert run.wait() == 0, run.err()
+        summ = run.summary()
+        assert _gone(pids, 0.0) == []
+    assert summ["robots_crashed"] == 1 and summ["crashed_nodes"] == "robot/2"
+    assert summ["ticks_completed"] == 400 and summ["robots_alive_at_end"] == 4
+    assert "robot/2 died" in run.err()
+
+
+def test_malformed_payloads_on_robot_topics_are_counted_and_dropped(tmp_path):
+    good = m.SimState(1, 1, 0.05, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+    with launched(tmp_path, "--robots", "4", "--duration-s", "20", "--no-record") as run:
+        info = run.info()
+        with tr.open_session(tr.client_config([info["endpoint"]])) as session:
+            bus = tr.Bus(session, info["run"])
+            while run.proc.poll() is None:
+                bus.put_raw("robot/1/sim", b"\x01\x01not a state", tr.stamp(3))
+                bus.put_raw("robot/1/sim", m.encode(good))  # well formed, but no tick stamp
+                bus.put_raw("robot/3/sim", m.encode(good), tr.stamp(3))  # robot 1's state on robot 3's key
+                bus.put_raw("robot/1/truth", b"\x07", tr.stamp(3))
+                time.sleep(0.02)
+        assert run.wait() == 0, run.err()
+        summ = run.summary()
+    assert summ["malformed_dropped"] > 0
+    assert summ["trajectory_sha256"] == _inproc_sha(4, 20.0)
+
+
+# ----------------------------------------------------------------------------- command line
+
+
+def test_default_launch_smoke(tmp_path):
+    """``python launch.py --robots 5 --duration-s 5``: run dir under runs/, table, exit 0."""
+    r = subprocess.run(LAUNCH + ["--robots", "5", "--duration-s", "5"], cwd=tmp_path, capture_output=True, text=True, timeout=240)
+    assert r.returncode == 0, r.stderr
+    assert "trajectory_sha256" in r.stdout and "RTF" in r.stderr
+    (run_dir,) = (tmp_path / "runs").iterdir()
+    assert run_dir.name.startswith("ch4-flock-30-")
+    assert (run_dir / "summary.json").exists() and (run_dir / "robot-4.log").exists()
+    summ = json.loads((run_dir / "summary.json").read_text())
+    assert summ["trajectory_sha256"] == _inproc_sha(5, 5.0)
+
+
+def test_fleet_impair_reaches_a_live_run(tmp_path):
+    with launched(tmp_path, "--robots", "2", "--duration-s", "30", "--clock", "realtime", "--no-record") as run:
+        run.info()
+        r = subprocess.run(FLEET + ["impair", "--loss", "0.4", "--range-m", "6"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2 and "no running fleet" in r.stderr  # there is no runs/ in tmp_path
+        r = subprocess.run(FLEET + ["impair", "--run-dir", str(run.dir), "--loss", "0.4", "--range-m", "6"],
+                           capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0, r.stderr
+        deadline = time.monotonic() + 30
+        while "forwarded Impair" not in run.err() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        run.proc.send_signal(signal.SIGINT)
+        assert run.wait(60) == 0
+        summ = run.summary()
+    assert summ["live_changes"] == 1
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["impair"], "nothing to change"),
+    (["impair", "--loss", "1.5"], "--loss"),
+    (["run", "--connect", "tcp/127.0.0.1:7447"], "not supported"),
+    (["run", "--rate", "0", "--clock", "realtime"], "--rate"),
+])
+def test_bad_input_is_one_line_and_exit_2(tmp_path, argv, words):
+    r = subprocess.run(FLEET + argv, cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and words in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr

@@ -1,0 +1,110 @@
+"""The Zenoh bus inside one test process: a router and a client on 127.0.0.1."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from fleet import keys
+from fleet import messages as m
+from fleet import transport as tr
+
+
+@pytest.fixture
+def fabric():
+    ep = tr.free_endpoint()
+    assert ep.startswith("tcp/127.0.0.1:")
+    with tr.open_session(tr.router_config([ep])) as router, tr.open_session(tr.client_config([ep])) as client:
+        yield ep, tr.Bus(router, "t1"), tr.Bus(client, "t1")
+
+
+def _collect(bus, n, timeout_s=5.0):
+    out: list = []
+    deadline = time.monotonic() + timeout_s
+    while len(out) < n and time.monotonic() < deadline:
+        out.extend(bus.poll(0.1))
+    return out
+
+
+def test_configs_listen_only_where_told():
+    import json
+
+    get = lambda c, k: json.loads(c.get_json(k))  # noqa: E731
+    c = tr.router_config(["tcp/127.0.0.1:7000"])
+    assert get(c, "listen/endpoints") == ["tcp/127.0.0.1:7000"]
+    assert get(c, "scouting/multicast/enabled") is False and get(c, "scouting/gossip/enabled") is False
+    assert get(c, "mode") == "router"
+    c = tr.client_config(["tcp/127.0.0.1:7000"])
+    assert get(c, "listen/endpoints") == [] and get(c, "mode") == "client"
+    assert get(c, "connect/endpoints") == ["tcp/127.0.0.1:7000"]
+
+
+def test_stamped_messages_arrive_decoded(fabric):
+    _, router, client = fabric
+    router.subscribe(keys.ROBOT_SIM)
+    time.sleep(0.1)
+    msg = m.SimState(3, 1, 0.05, 1.0, 2.0, 0.5, 1.0, 0.0, 1.1, 2.1)
+    client.publish(msg, 7)
+    (got,) = _collect(router, 1)
+    assert got == tr.Received("robot/3/sim", msg, 7)
+    assert router.received["robot/3/sim"] == 1 and client.published["robot/3/sim"] == 1
+
+
+def test_malformed_samples_are_counted_and_dropped(fabric):
+    _, router, client = fabric
+    router.subscribe(keys.ROBOT_SIM)
+    time.sleep(0.1)
+    good = m.SimState(3, 1, 0.05, 1.0, 2.0, 0.5, 1.0, 0.0, 1.1, 2.1)
+    client.put_raw("robot/3/sim", b"\x01\x01garbage")  # truncated
+    client.put_raw("robot/3/sim", b"")  # empty
+    client.put_raw("robot/2/sim", m.encode(good), tr.stamp(0))  # robot 3's state on robot 2's key
+    client.put_raw("robot/3/sim", m.encode(m.Truth(3, 1, 0.05, 0, 0, 0, 0, 0)), tr.stamp(0))  # wrong type
+    client.put_raw("robot/3/sim", m.encode(good), b"xyz")  # garbled stamp
+    nan = m.encode(good)[:-8] + b"\x00\x00\x00\x00\x00\x00\xf8\x7f"  # emu_y = NaN
+    client.put_raw("robot/3/sim", nan, tr.stamp(0))
+    client.publish(good, 1)
+    got = _collect(router, 1)
+    time.sleep(0.2)
+    got += router.poll(0.1)
+    assert [g.msg for g in got] == [good]
+    assert router.malformed == 6
+
+
+def test_requests_carry_their_time(fabric):
+    ep, router, _ = fabric
+    router.accept_requests()
+    time.sleep(0.1)
+    tr.send_control(m.Impair(loss=0.3), connect=ep, run="t1", at_s=2.5)
+    tr.send_control(m.Impair(range_m=5.0), connect=ep, run="t1")
+    got = _collect(router, 2)
+    assert got == [tr.Request("control/impair", m.Impair(loss=0.3), 2.5), tr.Request("control/impair", m.Impair(range_m=5.0), None)]
+
+
+def test_liveliness_presence(fabric):
+    _, router, client = fabric
+    router.watch_liveliness()
+    token = client.alive("robot/4")
+    (p,) = _collect(router, 1)
+    assert p == tr.Presence("robot/4", True)
+    token.undeclare()
+    (p,) = _collect(router, 1)
+    assert p == tr.Presence("robot/4", False)
+
+
+def test_runs_do_not_hear_each_other(fabric):
+    _, router, client = fabric
+    other = tr.Bus(client.session, "t2")
+    router.subscribe(keys.ROBOT_SIM)
+    time.sleep(0.1)
+    other.publish(m.SimState(3, 1, 0.05, 1.0, 2.0, 0.5, 1.0, 0.0, 1.1, 2.1), 0)
+    time.sleep(0.3)
+    assert router.poll(0.1) == [] and router.malformed == 0
+
+
+def test_client_without_router_fails_fast():
+    ep = tr.free_endpoint()
+    t0 = time.monotonic()
+    with pytest.raises(Exception):
+        tr.open_session(tr.client_config([ep]), timeout_s=0.3)
+    assert time.monotonic() - t0 < 5.0

@@ -15,7 +15,9 @@ control ticks, 10 Hz radio), without the recorder. Columns:
   scenario) to tick 0, i.e. forking every node, connecting, subscribing;
 * per robot process: CPU seconds per sim second (1.0 = one core busy), the share of its
   wall time inside ``tick()``, peak RSS and PSS (shared pages split among the processes);
-* launcher: CPU per sim second from tick 0 on (the router's threads included).
+* launcher: CPU per sim second from tick 0 on (the router's threads included);
+* load avg: the machine's 1-minute load average at the end of the run (this run's own
+  processes included; anything well above the process count means other work competed).
 
 ``--check-equivalence`` also runs the acceptance size (10 robots, 20 s, 20 % loss, 50 ms
 latency) and compares its trajectory hash with ``--transport inproc``.
@@ -76,11 +78,12 @@ def main() -> None:
         for clock in clocks:
             for n in sizes:
                 summ = run(tmp, [str(scenario_file(tmp, n)), "--duration-s", str(args.duration_s), "--clock", clock])
+                summ["load_1min"] = os.getloadavg()[0]
                 rows.append((clock, n, summ))
                 print(f"  {clock} {n}: RTF {summ['real_time_factor']:.2f}", file=sys.stderr)
     print("| clock | robots | processes | real-time factor | deadline misses | max lateness ms | launch to first tick s "
-          "| robot CPU s/sim s | robot in tick() | robot RSS MB | robot PSS MB | launcher CPU s/sim s | crashed |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "| robot CPU s/sim s | robot in tick() | robot RSS MB | robot PSS MB | launcher CPU s/sim s | crashed | load avg |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for clock, n, x in rows:
         sim = x["duration_s"]
         wall = x["wall_s"]
@@ -90,7 +93,7 @@ def main() -> None:
         print(f"| {clock} | {n} | {x['processes'] + 1} | {x['real_time_factor']:.2f} | {miss} | {late} "
               f"| {x['time_to_first_tick_s']:.2f} | {x['cpu_s_robot_mean'] / sim:.3f} | {100 * busy:.0f} % "
               f"| {x['rss_mb_robot_mean']:.0f} | {x['pss_mb_robot_mean']:.1f} | {x['cpu_s_launcher_run'] / sim:.2f} "
-              f"| {x['robots_crashed']} |")
+              f"| {x['robots_crashed']} | {x['load_1min']:.1f} |")
     print(f"\n{os.cpu_count()} CPUs; python benchmarks/bench_runtime.py --sizes {args.sizes} --clocks {args.clocks} "
           f"--duration-s {args.duration_s:g}{' --check-equivalence' if args.check_equivalence else ''}")
 

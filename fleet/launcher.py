@@ -28,6 +28,7 @@ import json
 import logging
 import math
 import os
+import re
 import secrets
 import signal
 import subprocess
@@ -152,7 +153,7 @@ def spawn(child: Child, run_dir: Path, s: Any, method: str) -> None:
     child.popen = Forked(pid)  # type: ignore[assignment]
 
 
-def stop_children(children: list[Child], timeout_s: float, recorder_timeout_s: float) -> None:
+def stop_children(children: list[Child], timeout_s: float, recorder_timeout_s: float, quiet: bool = False) -> None:
     """Wait for the children to exit, then SIGTERM, then SIGKILL; reap every one."""
     def wait_all(deadline_of: Any) -> None:
         for c in children:
@@ -170,7 +171,8 @@ def stop_children(children: list[Child], timeout_s: float, recorder_timeout_s: f
         if not alive:
             break
         for c in alive:
-            log.warning("%s did not exit; sending %s", c.name, sig.name)
+            if not quiet:
+                log.warning("%s did not exit; sending %s", c.name, sig.name)
             try:
                 c.popen.send_signal(sig)  # type: ignore[union-attr]
             except ProcessLookupError:
@@ -260,6 +262,8 @@ class Launcher:
         self.seed = s.run.seed
         self.clock = args.clock
         self.rate = float(args.rate)
+        if not args.no_record and _recorder_available():
+            _check_recording(args)  # before anything is created
         self.run_dir = _run_dir(s, args.out)
         self.run_id = f"{(s.name or 'run').replace('/', '-')}-{secrets.token_hex(4)}"
         for ch in "*$#?/ ":
@@ -337,6 +341,9 @@ class Launcher:
         method = os.environ.get("FLEET_SPAWN", "fork")
         if method not in ("fork", "exec"):
             raise _usage(f"FLEET_SPAWN must be 'fork' or 'exec', got '{method}'")
+        if method == "fork" and _zenoh_threads():  # a session is open here: a fork would hang
+            _say("warning: a Zenoh session is open in this process; starting the nodes with exec")
+            method = "exec"
         if method == "fork":
             _preload()
         old = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
@@ -346,7 +353,12 @@ class Launcher:
                     if self.interrupted:
                         break
                     spawn(c, self.run_dir, self.s, method)
-                with transport.open_session(transport.router_config(self.endpoints)) as session:
+                try:
+                    router = transport.open_session(transport.router_config(self.endpoints), timeout_s=0.0)
+                except Exception as exc:  # zenoh.ZError: e.g. the --listen address is taken
+                    reason = re.sub(r" at /\S+", "", str(exc).splitlines()[0]).rstrip(".] ")
+                    raise _usage(f"cannot open the Zenoh router on {', '.join(self.endpoints)}: {reason}") from None
+                with router as session:
                     self.bus = bus = transport.Bus(session, self.run_id)
                     bus.subscribe(keys.CLOCK_DONE_ALL, wake=True)
                     for pat in self.collect:
@@ -367,7 +379,7 @@ class Launcher:
                         stop_children(self.children, EXIT_TIMEOUT_S, RECORDER_EXIT_TIMEOUT_S)
                         self.progress.close()
             finally:
-                stop_children(self.children, 0.0, 0.0)  # only if the router never opened
+                stop_children(self.children, 0.0, 0.0, quiet=True)  # only if the router never opened
         finally:
             for sig, h in old.items():
                 signal.signal(sig, h)
@@ -635,9 +647,21 @@ class Launcher:
                                   extra=self.extra(completed))
         print(report.table(summ))
         report.write_json(summ, self.run_dir / "summary.json")
+        self.write_node_reports()
         if self.args.summary_json:
             report.write_json(summ, self.args.summary_json)
         return 1 if self.stalled else 0  # stopped by a signal is a normal end
+
+    def write_node_reports(self) -> None:
+        """``<run-dir>/nodes.json``: every node's own report (CPU, memory, deadlines, ...)."""
+        import dataclasses
+
+        out = {}
+        for c in self.children:
+            r = self.stats.reports.get(c.nid)
+            out[c.name] = {"pid": c.popen.pid if c.popen is not None else None, "exit_code": c.exit_code,
+                           "crashed": c.crashed, **({k: v for k, v in dataclasses.asdict(r).items() if k != "node"} if r else {})}
+        (self.run_dir / "nodes.json").write_text(json.dumps(out, indent=1) + "\n")
 
     def extra(self, completed: int) -> dict[str, Any]:
         import resource
@@ -679,9 +703,7 @@ class Launcher:
             "run_dir": str(self.run_dir),
         }
         if self.clock == "realtime":
-            out["rate"] = self.rate
-            out["achieved_rate"] = (completed * self.s.run.tick_s) / ((self.t_end or 0) - (self.t_first or 0)) \
-                if self.t_end and self.t_first and self.t_end > self.t_first else math.nan
+            out["rate"] = self.rate  # asked for; real_time_factor says what was achieved
         return out
 
 
@@ -695,6 +717,18 @@ def _free_endpoint() -> str:
     from fleet.transport import free_endpoint
 
     return free_endpoint()
+
+
+def _zenoh_threads() -> bool:
+    """True if Zenoh's runtime threads run in this process (an open session)."""
+    try:
+        for tid in os.listdir("/proc/self/task"):
+            with open(f"/proc/self/task/{tid}/comm") as f:
+                if f.read().strip().split("-")[0] in ("net", "app", "rx", "tx", "acc"):
+                    return True
+    except OSError:
+        pass
+    return False
 
 
 def _process_age_s() -> float:
@@ -723,6 +757,19 @@ def _preload() -> None:
     import target.node  # noqa: F401
 
 
+def _check_recording(args: argparse.Namespace) -> None:
+    """Refuse, in one line, a viewer without a display or a viewer URL nothing listens at."""
+    from fleet import recorder
+
+    try:
+        if getattr(args, "viewer", False) and not recorder.display_available():
+            raise recorder.RecorderError(recorder.NO_DISPLAY)
+        if getattr(args, "rerun_url", None):
+            recorder.check_url(args.rerun_url)
+    except (recorder.RecorderError, AttributeError) as exc:
+        raise _usage(str(exc)) from None
+
+
 def _recorder_available() -> bool:
     import importlib.util
 
@@ -746,8 +793,9 @@ def main(s: Any, args: argparse.Namespace) -> int:
 # ----------------------------------------------------------------------------- fleet impair
 
 
-def _find_run(args: argparse.Namespace) -> tuple[str, str]:
-    """(endpoint, run id) of the run to talk to."""
+def find_run(args: argparse.Namespace) -> tuple[str, str]:
+    """(endpoint, run id) of the running fleet a tool talks to: ``--connect`` and ``--run``,
+    or the ``run.json`` of ``--run-dir``, or of the newest live run under ``runs/``."""
     if args.connect and args.run:
         return args.connect, args.run
     if args.run_dir is not None:
@@ -766,6 +814,9 @@ def _find_run(args: argparse.Namespace) -> tuple[str, str]:
         return args.connect or info["endpoint"], args.run or info["run"]
     where = args.run_dir or "runs/"
     raise _usage(f"no running fleet found in {where} (give --run-dir DIR, or --connect ENDPOINT and --run ID)")
+
+
+_find_run = find_run  # the name fleet camera imports
 
 
 def _number(lo: float, hi: float | None = None, hi_open: bool = False) -> Any:
@@ -790,7 +841,7 @@ def cmd_impair(args: argparse.Namespace) -> int:
     if all(v is None for v in vals.values()):
         raise _usage("fleet impair: nothing to change (give --loss, --burst-len, --latency-ms, --jitter-ms or --range-m)")
     msg = m.Impair(**{k: (-1.0 if v is None else v) for k, v in vals.items()})
-    endpoint, run = _find_run(args)
+    endpoint, run = find_run(args)
     try:
         transport.send_control(msg, connect=endpoint, run=run, at_s=args.at_s)
     except Exception as exc:  # zenoh.ZError: the router is gone

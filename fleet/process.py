@@ -15,7 +15,12 @@ client, declares its subscribers and then its liveliness token, and runs the clo
 
 At the end (``Tick(final)``, or the last realtime tick) the node's ``finish()`` messages, a
 :class:`fleet.runtime_messages.NodeReport` and a final ``Done`` with its totals are sent.
-The process dies with the launcher: parent-death signal, plus a parent-pid check.
+The process dies with the launcher (parent-death signal, plus a parent-pid check) and runs a
+little nicer than it: the launcher is the router and the clock, everyone's critical path.
+
+Data arrives in FIFO channels that Zenoh fills without the GIL (:class:`fleet.transport.Bus`);
+only clock ticks wake the loop. A tick whose inputs are not all here yet polls for them.
+``FLEET_PROFILE=DIR`` writes a CPU-time profile of every node to ``DIR/<node>.prof``.
 """
 
 from __future__ import annotations
@@ -41,8 +46,8 @@ log = logging.getLogger("fleet.process")
 PR_SET_PDEATHSIG = 1
 NODE_NICE = 5  # node processes run this much nicer than the launcher
 POLL_S = 0.25  # longest blocking wait: stop flag and parent checks run at least this often
-STALL_LOG_S = 10.0
-DATA_POLL_S = (0.0002, 0.002)  # waiting for data (no wake-up): poll, backing off within this range  # log what a lockstep tick is still waiting for after this long
+STALL_LOG_S = 10.0  # log what a lockstep tick is still waiting for after this long
+DATA_POLL_S = (0.0002, 0.002)  # waiting for data (no wake-up): poll, backing off within this range
 
 
 def die_with_parent(parent_pid: int) -> None:
@@ -375,7 +380,6 @@ def host_main(run_dir: Path, kind: str, index: int, parent_pid: int, s: Any = No
     ``s``: the scenario, if the caller has it already (a forked child inherits the
     launcher's validated copy); otherwise it is read from ``scenario.json``."""
     die_with_parent(parent_pid)
-    stop = _Stop()
     try:  # the launcher (router, clock, collector) is everyone's critical path: it goes first
         os.nice(NODE_NICE)
     except OSError:
@@ -391,9 +395,10 @@ def host_main(run_dir: Path, kind: str, index: int, parent_pid: int, s: Any = No
     if s is None:
         s = scenario.from_dict(json.loads((run_dir / "scenario.json").read_text()))
     node = _build(kind, index, s, cfg, run_dir)
-    if stop.flag:
-        return 143
+    # until the session is open SIGTERM simply ends the process; from then on it ends the
+    # loop, so that the session is closed on the way out
     with transport.open_session(transport.client_config([cfg["endpoint"]]), timeout_s=60.0) as session:
+        stop = _Stop()
         bus = transport.Bus(session, cfg["run"])
         host = Host(node, node_id(kind, index), s, bus, clock=cfg["clock"], stop=stop, parent_pid=parent_pid)
         prof_dir = os.environ.get("FLEET_PROFILE")  # development aid: cProfile every node

@@ -35,6 +35,17 @@ def test_runtime_messages_codec_and_sender_check():
     assert m.decode(m.encode(r)) == r and m.topic_of(r) == "runtime/2/report"
 
 
+def test_the_recorder_hears_every_data_topic_and_no_runtime_topic():
+    import positioning.service  # noqa: F401  (registers the positioning messages)
+
+    pats = rm.data_patterns()
+    for topic in ("robot/3/sim", "robot/3/truth", "robot/3/telemetry", "robot/3/stats", "target/state",
+                  "positioning/fixes", "control/impair"):
+        assert any(keys.matches(p, topic) for p in pats), topic
+    for topic in ("clock/tick", "clock/done/4", "runtime/4/report"):
+        assert not any(keys.matches(p, topic) for p in pats), topic
+
+
 def test_manifest_topics_and_merge():
     sim = m.SimState(3, 1, 0.05, 0, 0, 0, 0, 0, 0, 0)
     tgt = m.TargetState(1, 0.05, 0, 0, 0, 1, 0)

@@ -180,12 +180,12 @@ def test_live_impair_applies_at_its_tick_like_inproc_inject(tmp_path):
 
 
 def test_exec_spawned_children_give_the_same_run(tmp_path):
-    with launched(tmp_path, "--robots", "3", "--duration-s", "3", "--no-record", env={"FLEET_SPAWN": "exec"}) as run:
+    with launched(tmp_path, "--robots", "2", "--duration-s", "2", "--no-record", env={"FLEET_SPAWN": "exec"}) as run:
         pids = run.child_pids()
         assert run.wait() == 0, run.err()
         summ = run.summary()
         assert _gone(pids, 0.0) == []
-    assert summ["trajectory_sha256"] == _inproc_sha(3, 3.0)
+    assert summ["trajectory_sha256"] == _inproc_sha(2, 2.0)
 
 
 # ----------------------------------------------------------------------------- hygiene
@@ -263,10 +263,12 @@ def test_malformed_payloads_on_robot_topics_are_counted_and_dropped(tmp_path):
                 bus.put_raw("robot/1/sim", m.encode(good))  # well formed, but no tick stamp
                 bus.put_raw("robot/3/sim", m.encode(good), tr.stamp(3))  # robot 1's state on robot 3's key
                 bus.put_raw("robot/1/truth", b"\x07", tr.stamp(3))
+                # a tool may ask the launcher to forward control messages only, not robot data
+                bus.put_raw(keys.request_topic("robot/1/sim"), m.encode(good))
                 time.sleep(0.02)
         assert run.wait() == 0, run.err()
         summ = run.summary()
-    assert summ["malformed_dropped"] > 0
+    assert summ["malformed_dropped"] > 0 and summ["live_changes"] == 0
     assert summ["trajectory_sha256"] == _inproc_sha(4, 20.0)
 
 

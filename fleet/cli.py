@@ -169,15 +169,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _extensions() -> list[Any]:
     """Sub-commands that live beside their subsystems (each module's ``register(sub)``)."""
-    import importlib
+    from fleet import launcher, recorder
+    from positioning import cli as positioning_cli
 
-    out = []
-    for mod in ("fleet.launcher", "fleet.recorder", "positioning.cli"):
-        try:
-            out.append(importlib.import_module(mod).register)
-        except (ImportError, AttributeError):
-            continue
-    return out
+    return [launcher.register, recorder.register, positioning_cli.register]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -192,4 +187,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # run the imported module's main, so extensions raise the same UsageError class
+    from fleet.cli import main as _main
+
+    sys.exit(_main())

@@ -10,8 +10,9 @@ its key expression (the one place to add spatial cells later). Every data sample
 8-byte *stamp* attachment, the tick it was published in, so a receiver can sort samples by
 tick whatever order they arrive in. Data subscribers use FIFO channels that Zenoh fills
 without the GIL; the node's own loop drains them in :meth:`Bus.poll`, where decoding and
-validation happen; only the few messages a loop waits for (clock ticks, dones) wake it. A sample that does not decode, does not belong on its key or has a
-bad stamp is counted in :attr:`Bus.malformed` and dropped; it never raises.
+validation happen; only the few messages a loop waits for (clock ticks, dones) wake it.
+A sample that does not decode, does not belong on its key or has a bad stamp is counted in
+:attr:`Bus.malformed` and dropped; it never raises.
 """
 
 from __future__ import annotations

@@ -23,6 +23,7 @@ from fleet import transport as tr
 pytestmark = pytest.mark.slow
 
 ROOT = Path(__file__).resolve().parents[1]
+TICK_S = sc.load("ch4-flock-30").run.tick_s
 LAUNCH = [sys.executable, str(ROOT / "launch.py")]
 FLEET = [sys.executable, "-c", "import sys; from fleet.cli import main; sys.exit(main(sys.argv[1:]))"]
 
@@ -142,7 +143,7 @@ def test_lockstep_equals_inproc_with_loss_and_latency(tmp_path):
         assert _gone(pids, 0.0) == []  # reaped before the launcher exited
     assert summ["trajectory_sha256"] == _inproc_sha(10, 20.0, loss=0.2, latency_ms=50.0)
     assert summ["transport"] == "zenoh" and summ["clock"] == "lockstep"
-    assert summ["ticks_completed"] == 400 and summ["interrupted"] is False
+    assert summ["ticks_completed"] == round(20.0 / TICK_S) and summ["interrupted"] is False
     assert summ["robots_crashed"] == 0 and summ["malformed_dropped"] == 0
     assert summ["processes"] == 12 and summ["radio_dropped_loss"] > 0
     assert "trajectory_sha256" in run.out()
@@ -174,7 +175,7 @@ def test_live_impair_applies_at_its_tick_like_inproc_inject(tmp_path):
         summ = run.summary()
     assert summ["live_changes"] == 1
     k = int(summ["live_change_ticks"])
-    assert k == 40  # requested before tick 0 (the nodes were still starting): exactly at 2.0 s
+    assert k == round(2.0 / TICK_S)  # asked before tick 0 (the nodes were still starting): exactly at 2 s
     assert summ["trajectory_sha256"] == _inproc_sha(5, 10.0, inject={k: [imp]})
     assert summ["trajectory_sha256"] != _inproc_sha(5, 10.0)
 
@@ -201,10 +202,10 @@ def test_sigint_stops_everything_and_still_summarises(tmp_path):
         summ = run.summary()
         assert _gone(pids, 0.0) == []
     k = summ["ticks_completed"]
-    assert summ["interrupted"] is True and 30 <= k < 2400
-    assert summ["duration_s"] == pytest.approx(k * 0.05)
+    assert summ["interrupted"] is True and 30 <= k < round(120.0 / TICK_S)
+    assert summ["duration_s"] == pytest.approx(k * TICK_S)
     # the ticks that were run are the in-process run of that length
-    assert summ["trajectory_sha256"] == _inproc_sha(4, k * 0.05)
+    assert summ["trajectory_sha256"] == _inproc_sha(4, k * TICK_S)
     assert "trajectory_sha256" in run.out()
 
 
@@ -219,7 +220,7 @@ def test_sigterm_in_realtime_stops_everything(tmp_path):
         summ = run.summary()
         assert _gone(pids, 0.0) == []
     assert summ["clock"] == "realtime" and summ["interrupted"] is True
-    assert 0 < summ["ticks_completed"] < 1200
+    assert 0 < summ["ticks_completed"] < round(60.0 / TICK_S)
     for key in ("deadline_misses", "deadline_miss_rate", "max_lateness_ms", "real_time_factor", "rate", "cpu_s_robot_mean", "rss_mb_robot_mean"):
         assert key in summ
 
@@ -248,7 +249,7 @@ def test_a_robot_killed_mid_run_does_not_stop_the_others(tmp_path):
         summ = run.summary()
         assert _gone(pids, 0.0) == []
     assert summ["robots_crashed"] == 1 and summ["crashed_nodes"] == "robot/2"
-    assert summ["ticks_completed"] == 400 and summ["robots_alive_at_end"] == 4
+    assert summ["ticks_completed"] == round(20.0 / TICK_S) and summ["robots_alive_at_end"] == 4
     assert "robot/2 died" in run.err()
 
 

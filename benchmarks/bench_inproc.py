@@ -36,20 +36,22 @@ def main() -> None:
     args = ap.parse_args()
     sizes = [int(x) for x in args.sizes.split(",")]
     walls: dict[int, list[float]] = {n: [] for n in sizes}
+    cpus: dict[int, list[float]] = {n: [] for n in sizes}
     for _ in range(args.repeats):
         for n in sizes:
             s = fleet(n, args.duration_s)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             inproc.run(s, 0)
             walls[n].append(time.perf_counter() - t0)
+            cpus[n].append(time.process_time() - c0)
     base = sizes[0]
-    base_cost = statistics.median(walls[base]) / base
-    print(f"| robots | sim s | median wall s | robot-ticks/s | real-time factor | per-robot cost vs {base} |")
-    print("|---|---|---|---|---|---|")
+    base_cost = statistics.median(cpus[base]) / base
+    print(f"| robots | sim s | median wall s | median CPU s | robot-ticks per CPU s | real-time factor (CPU) | per-robot cost vs {base} |")
+    print("|---|---|---|---|---|---|---|")
     for n in sizes:
-        w = statistics.median(walls[n])
+        w, c = statistics.median(walls[n]), statistics.median(cpus[n])
         ticks = fleet(n, args.duration_s).ticks
-        print(f"| {n} | {args.duration_s:g} | {w:.2f} | {n * ticks / w:,.0f} | {args.duration_s / w:.2f} | {w / n / base_cost:.2f} |")
+        print(f"| {n} | {args.duration_s:g} | {w:.2f} | {c:.2f} | {n * ticks / c:,.0f} | {args.duration_s / c:.2f} | {c / n / base_cost:.2f} |")
     print(f"\n{args.repeats} interleaved repeats; python benchmarks/bench_inproc.py --repeats {args.repeats} --duration-s {args.duration_s:g}")
 
 

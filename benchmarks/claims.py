@@ -16,7 +16,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from fleet import inproc, metrics, scenario  # noqa: E402
+from fleet import inproc, scenario  # noqa: E402
 
 THESIS_L1 = {"l1_v": {"m": 2.0, "c": 30.0, "gamma": 1000.0}, "l1_w": {"m": 2.0, "c": 25.0, "gamma": 1000.0}}
 PI_NOMINAL = {"kind": "pi", "pi_v": {"wn_rps": 7.8, "zeta": 0.8}, "pi_w": {"wn_rps": 7.8, "zeta": 0.8}}
@@ -36,18 +36,6 @@ ROWS: dict[str, tuple[str, str, dict]] = {
 }
 
 
-def run_row(ref: str, over: dict, seed: int) -> dict:
-    s = scenario.load(ref)
-    s = s.replace(**over) if over else s
-    rec, wall = inproc.run(s, seed)
-    out = metrics.compute(rec)
-    out["wall_s"] = wall
-    out["d_e_m"] = s.design.d_e_m
-    out["r_c_m"] = s.flocking.r_c_m
-    out["target_speed_mps"] = s.target.speed_mps
-    return out
-
-
 def seeds_arg(text: str) -> list[int]:
     lo, _, hi = text.partition("-")
     return list(range(int(lo), int(hi or lo) + 1))
@@ -64,10 +52,17 @@ def main() -> None:
     for path in args.from_json:
         results.update(json.loads(path.read_text()))
     if not args.from_json:
-        for name in args.rows.split(","):
-            label, ref, over = ROWS[name]
-            results[name] = [run_row(ref, over, seed) for seed in args.seeds]
-            print(f"# {name}: done", file=sys.stderr, flush=True)
+        names = args.rows.split(",")
+        jobs = [(ROWS[n][1], ROWS[n][2], seed) for n in names for seed in args.seeds]
+        out = iter(inproc.sweep(jobs))  # all cores, identical to sequential runs
+        for name in names:
+            s = scenario.load(ROWS[name][1])
+            results[name] = []
+            for _ in args.seeds:
+                r = next(out)
+                r.pop("final_truth"), r.pop("final_target")
+                r.update(d_e_m=s.design.d_e_m, r_c_m=s.flocking.r_c_m, target_speed_mps=s.target.speed_mps)
+                results[name].append(r)
     if args.json:
         args.json.write_text(json.dumps(results, indent=1))
     print(table(results))

@@ -69,3 +69,38 @@ def run(
     for node in members:
         rec.observe(node.finish())
     return rec, time.perf_counter() - t0
+
+
+def run_metrics(ref: str, over: dict | None, seed: int) -> dict:
+    """Run one scenario (name or path, plus overrides) and return its metrics.
+
+    Also returns the final true poses and target state under ``final_truth`` and
+    ``final_target`` (lists), enough for checks on the end state.
+    """
+    from fleet import metrics, scenario
+
+    s = scenario.load(ref)
+    s = s.replace(**over) if over else s
+    rec, wall = run(s, seed)
+    out = metrics.compute(rec)
+    out["wall_s"] = wall
+    out["final_truth"] = rec.truth[-1].tolist()
+    out["final_target"] = rec.target[-1].tolist()
+    return out
+
+
+def sweep(jobs: list[tuple[str, dict | None, int]], workers: int | None = None) -> list[dict]:
+    """Run independent ``(scenario, overrides, seed)`` jobs on all cores (spawned workers).
+
+    Results come back in job order and are identical to running them one by one.
+    """
+    import multiprocessing
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
+    workers = workers or os.cpu_count() or 1
+    if workers == 1 or len(jobs) == 1:
+        return [run_metrics(*job) for job in jobs]
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
+        return list(pool.map(run_metrics, *zip(*jobs)))

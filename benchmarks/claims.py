@@ -32,7 +32,7 @@ ROWS: dict[str, tuple[str, str, dict]] = {
     "hetero-l1": ("heterogeneous fleet, L1", "ch4-hetero-30", {}),
     "hetero-pi": ("heterogeneous fleet, PI placed on the nominal plant (7.8 rad/s)", "ch4-hetero-30", {"inner": PI_NOMINAL}),
     "hetero-pi-high": ("heterogeneous fleet, high-gain PI (20 rad/s)", "ch4-hetero-30", {"inner": PI_HIGH}),
-    "testbed": ("testbed (Section 4.5), 5 robots", "testbed", {}),
+    "testbed": ("testbed (Section 4.5), 5 robots, four cameras", "testbed", {}),
 }
 
 

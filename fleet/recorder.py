@@ -720,7 +720,12 @@ def record_inproc(s: Scenario, seed: int, sink: RerunSink | None) -> tuple[Any, 
     """Run in process with ``sink`` observing every tick (and the nodes' final counters)."""
     from fleet import inproc
 
-    rec, wall = inproc.run(s, seed, on_tick=sink.observe if sink is not None else None)
+    def on_tick(k: int, msgs: list[Any]) -> None:
+        if sink is not None:
+            sink.observe(k, msgs)
+        _check_stop()
+
+    rec, wall = inproc.run(s, seed, on_tick=on_tick)
     if sink is not None:
         final = [st for _, st in sorted(rec.stats.items()) if st.tick < 0]
         if final:
@@ -753,21 +758,40 @@ def sink_for_run(s: Scenario, seed: int, run_dir: Path, *, record: bool = True, 
                      recording_id=recording_id, seed=seed, info=info)
 
 
+_STOP: list[int] = []  # the signal that asked an in-process run to stop
+
+
 @contextmanager
 def sigterm_exits() -> Iterator[None]:
-    """Inside: SIGTERM unwinds like Ctrl-C (``finally`` blocks run, the recording is closed)."""
-    def _term(signum: int, frame: Any) -> None:
-        raise SystemExit(128 + signum)
+    """Inside: SIGINT and SIGTERM only note the request; the run loop raises at the next tick.
+
+    A signal handler that raised directly could land inside a callback whose exceptions
+    Python ignores ("Exception ignored in ..."), and the run would carry on. The loop
+    (:func:`record_inproc`) raises ``KeyboardInterrupt`` (SIGINT) or ``SystemExit(128 +
+    signum)`` (SIGTERM) between ticks, so ``finally`` blocks run and the recording is closed.
+    """
+    def _note(signum: int, frame: Any) -> None:
+        _STOP.append(signum)
 
     try:
-        old = signal.signal(signal.SIGTERM, _term)
+        old = {sig: signal.signal(sig, _note) for sig in (signal.SIGINT, signal.SIGTERM)}
     except ValueError:  # not the main thread
         yield
         return
+    _STOP.clear()
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, old)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+
+def _check_stop() -> None:
+    if _STOP:
+        sig = _STOP[0]
+        if sig == signal.SIGINT:
+            raise KeyboardInterrupt
+        raise SystemExit(128 + sig)
 
 
 # ----------------------------------------------------------------------------- sub-commands

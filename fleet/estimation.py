@@ -227,12 +227,6 @@ def correct(
 
 
 def apply_fixes(s: EstState, msg: Any, robot_id: int, p: EstimatorParams) -> EstState:
-    """Use this robot's entry of a fix broadcast (:class:`positioning.messages.PoseBroadcast`
-    or the plain :class:`fleet.messages.PoseFixes`)."""
-    if hasattr(msg, "poses"):
-        f = msg.pose_of(robot_id)
-        return s if f is None else correct(s, f[1], f[2], f[3], f[4], p, f[5], f[6])
-    for rid, fx, fy, fth in msg.fixes:
-        if rid == robot_id:
-            s = correct(s, msg.capture_t_s, fx, fy, fth, p)
-    return s
+    """Use this robot's entry of a fix broadcast (:class:`positioning.messages.PoseBroadcast`)."""
+    f = msg.pose_of(robot_id)
+    return s if f is None else correct(s, f[1], f[2], f[3], f[4], p, f[5], f[6])

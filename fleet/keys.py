@@ -15,7 +15,6 @@ TRUTH = "robot/{robot_id}/truth"
 TELEMETRY = "robot/{robot_id}/telemetry"
 STATS = "robot/{robot_id}/stats"
 TARGET = "target/state"
-FIXES = "positioning/fixes"
 IMPAIR = "control/impair"
 
 

@@ -217,19 +217,6 @@ class TargetState:
 
 @register
 @dataclass(frozen=True)
-class PoseFixes:
-    """The fusion center's broadcast: one pose per detected vehicle, captured at ``capture_t_s``."""
-
-    TYPE: ClassVar[int] = 5
-    TOPIC: ClassVar[str] = keys.FIXES
-    tick: int
-    t_s: float
-    capture_t_s: float
-    fixes: tuple[tuple[int, float, float, float], ...]  # (robot_id, x, y, theta)
-
-
-@register
-@dataclass(frozen=True)
 class RadioStats:
     """Cumulative radio counters of one receiving robot; latency histogram in 1 ms bins."""
 

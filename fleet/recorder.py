@@ -521,8 +521,6 @@ class RerunSink:
                     self._stats[msg.robot_id] = msg
             elif isinstance(msg, m.Impair):
                 impairs.append(msg)
-            elif isinstance(msg, m.PoseFixes):
-                fixes.extend((rid, x, y) for rid, x, y, _ in msg.fixes)
             elif hasattr(msg, "poses") and type(msg).__name__ == "PoseBroadcast":
                 fixes.extend((p[0], p[2], p[3]) for p in msg.poses)
             elif hasattr(msg, "on_mask") and hasattr(msg, "service_on"):

@@ -133,7 +133,7 @@ class RobotNode:
         self.target: m.TargetState | None = None
         self.counts = dict(sent=0, heard=0, delivered=0, dropped_range=0, dropped_loss=0)
         self.latency_hist: dict[int, int] = {}
-        self.subscriptions = (keys.ROBOT_SIM, keys.TARGET, keys.FIXES, keys.POSES, keys.IMPAIR)
+        self.subscriptions = (keys.ROBOT_SIM, keys.TARGET, keys.POSES, keys.IMPAIR)
 
     # ------------------------------------------------------------------ emulated radio
 
@@ -171,7 +171,7 @@ class RobotNode:
                 self._hear(k, msg)
             elif isinstance(msg, m.TargetState):
                 self.target = msg
-            elif isinstance(msg, (PoseBroadcast, m.PoseFixes)):
+            elif isinstance(msg, PoseBroadcast):
                 self.est = estimation.apply_fixes(self.est, msg, self.id, self.est_p)
             elif isinstance(msg, m.Impair):
                 self.radio = self.radio.updated(msg.loss, msg.burst_len, msg.latency_ms, msg.jitter_ms, msg.range_m)

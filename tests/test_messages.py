@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fleet import messages as m
+from positioning.messages import PoseBroadcast
 
 F = st.floats(allow_nan=False, allow_infinity=False, width=64)
 I = st.integers(-(2**62), 2**62)
@@ -37,7 +38,7 @@ def _strategy(cls):
     return st.builds(cls, **args)
 
 
-ALL = [m.SimState, m.Truth, m.Telemetry, m.TargetState, m.PoseFixes, m.RadioStats, m.Impair]
+ALL = [m.SimState, m.Truth, m.Telemetry, m.TargetState, PoseBroadcast, m.RadioStats, m.Impair]
 
 
 @pytest.mark.parametrize("cls", ALL)

@@ -40,7 +40,7 @@ def test_the_recorder_hears_every_data_topic_and_no_runtime_topic():
 
     pats = rm.data_patterns()
     for topic in ("robot/3/sim", "robot/3/truth", "robot/3/telemetry", "robot/3/stats", "target/state",
-                  "positioning/fixes", "control/impair"):
+                  "positioning/poses", "control/impair"):
         assert any(keys.matches(p, topic) for p in pats), topic
     for topic in ("clock/tick", "clock/done/4", "runtime/4/report"):
         assert not any(keys.matches(p, topic) for p in pats), topic

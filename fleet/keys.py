@@ -89,10 +89,10 @@ def liveliness_pattern(run: str) -> str:
 
 def node_from_liveliness(run: str, key_expr: str) -> str:
     """The node name in a liveliness key (inverse of :func:`liveliness_key`)."""
-    prefix = f"{ROOT}/{run}/alive/"
-    if not key_expr.startswith(prefix):
+    topic = topic_from_key(run, key_expr)
+    if not topic.startswith("alive/"):
         raise KeyError(key_expr)
-    return key_expr[len(prefix):]
+    return topic[len("alive/"):]
 
 # positioning service (cameras and fusion center), see positioning/messages.py
 POSES = "positioning/poses"

@@ -816,10 +816,9 @@ def find_run(args: argparse.Namespace) -> tuple[str, str]:
     raise _usage(f"no running fleet found in {where} (give --run-dir DIR, or --connect ENDPOINT and --run ID)")
 
 
-_find_run = find_run  # the name fleet camera imports
 
 
-def _number(lo: float, hi: float | None = None, hi_open: bool = False) -> Any:
+def number_arg(lo: float, hi: float | None = None, hi_open: bool = False) -> Any:
     def parse(text: str) -> float:
         try:
             v = float(text)
@@ -855,12 +854,12 @@ def cmd_impair(args: argparse.Namespace) -> int:
 def register(sub: Any) -> None:
     """Add ``fleet impair`` (live radio changes of a running fleet)."""
     p = sub.add_parser("impair", help="change the radio of a running fleet, live")
-    p.add_argument("--loss", type=_number(0.0, 1.0, hi_open=True), help="long-run loss probability")
-    p.add_argument("--burst-len", type=_number(1.0), help="mean burst length (1 = Bernoulli)")
-    p.add_argument("--latency-ms", type=_number(0.0))
-    p.add_argument("--jitter-ms", type=_number(0.0))
-    p.add_argument("--range-m", type=_number(0.0))
-    p.add_argument("--at-s", type=_number(0.0), help="apply at this sim time (default: the next tick)")
+    p.add_argument("--loss", type=number_arg(0.0, 1.0, hi_open=True), help="long-run loss probability")
+    p.add_argument("--burst-len", type=number_arg(1.0), help="mean burst length (1 = Bernoulli)")
+    p.add_argument("--latency-ms", type=number_arg(0.0))
+    p.add_argument("--jitter-ms", type=number_arg(0.0))
+    p.add_argument("--range-m", type=number_arg(0.0))
+    p.add_argument("--at-s", type=number_arg(0.0), help="apply at this sim time (default: the next tick)")
     p.add_argument("--run-dir", type=Path, help="the run's directory (default: the newest live run in runs/)")
     p.add_argument("--connect", help="the run's router endpoint (default: from run.json)")
     p.add_argument("--run", help="the run id (default: from run.json)")

@@ -27,37 +27,15 @@ def _camera_id(text: str) -> int:
     return v
 
 
-def _at_s(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: '{text}'") from None
-    if not v >= 0 or v == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a finite time >= 0: '{text}'")
-    return v
-
-
-def send(msg: CameraCommand, *, connect: str, run: str, at_s: float | None = None) -> None:
-    """Publish a camera command to the run behind ``connect`` (a client session, closed at once)."""
-    from fleet import transport
-
-    transport.send_control(msg, connect=connect, run=run, at_s=at_s)
-
-
 def cmd_camera(args: argparse.Namespace) -> int:
+    from fleet import transport
     from fleet.cli import UsageError
+    from fleet.launcher import find_run
 
     msg = CameraCommand(args.camera, args.state == "on")
+    endpoint, run = find_run(args)
     try:
-        from fleet.launcher import _find_run
-    except ImportError:  # no launcher: the endpoint and run id must be given
-        if not (args.connect and args.run):
-            raise UsageError("fleet camera: give --connect ENDPOINT and --run ID") from None
-        endpoint, run = args.connect, args.run
-    else:
-        endpoint, run = _find_run(args)
-    try:
-        send(msg, connect=endpoint, run=run, at_s=args.at_s)
+        transport.send_control(msg, connect=endpoint, run=run, at_s=args.at_s)
     except Exception as exc:  # zenoh.ZError: nothing listens there
         reason = str(exc).splitlines()[0].split("  at ")[0] if str(exc) else type(exc).__name__
         raise UsageError(f"fleet camera: cannot reach {endpoint}: {reason}") from None
@@ -69,10 +47,12 @@ def cmd_camera(args: argparse.Namespace) -> int:
 
 def register(sub: Any) -> None:
     """Add ``fleet camera`` to the ``fleet`` command line."""
+    from fleet.launcher import number_arg
+
     p = sub.add_parser("camera", help="switch a ceiling camera of a running fleet on or off, live")
     p.add_argument("camera", type=_camera_id, help="camera id (0.. in the layout's order) or 'all'")
     p.add_argument("state", choices=("on", "off"))
-    p.add_argument("--at-s", type=_at_s, help="apply at this sim time (default: the next tick)")
+    p.add_argument("--at-s", type=number_arg(0.0), help="apply at this sim time (default: the next tick)")
     p.add_argument("--run-dir", type=Path, help="the run's directory (default: the newest live run in runs/)")
     p.add_argument("--connect", help="the run's router endpoint, e.g. tcp/127.0.0.1:7447 (default: from run.json)")
     p.add_argument("--run", help="the run id (default: from run.json)")

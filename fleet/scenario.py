@@ -399,10 +399,11 @@ def _read(ref: str, seen: tuple[str, ...] = ()) -> dict[str, Any]:
     if base is not None:
         if not isinstance(base, str) or base in seen:
             raise ScenarioError(f"{path.name}: bad or circular 'extends' {base!r}")
+        named = "name" in (data.get("run") or {})
         data = _merge(_read(base, (*seen, ref)), data)
         data.pop("extends", None)
         data.setdefault("run", {})
-        if "name" not in (tomllib.loads(path.read_text()).get("run") or {}):
+        if not named:  # a derived scenario is called after its own file, not its base's
             data["run"]["name"] = path.stem
     return data
 

@@ -18,6 +18,7 @@ import math
 from dataclasses import dataclass, field
 
 from fleet import messages as m
+from fleet.cells import NO_CELL
 from fleet.runtime_messages import Done, Manifest, Tick, manifest_entry, merge
 
 
@@ -66,7 +67,7 @@ class Lockstep:
             for msg in controls:
                 e = manifest_entry(msg)
                 extra[e] = extra.get(e, 0) + 1
-            manifest = merge([manifest, tuple((t, r, c) for (t, r), c in extra.items())])
+            manifest = merge([manifest, tuple((t, r, NO_CELL, c) for (t, r), c in extra.items())])
         self.k = k
         self.done = {}
         if final:
@@ -83,7 +84,7 @@ class Lockstep:
         if self.finished or not self.complete():
             return None
         manifest = merge(self.done.values())
-        self.published += sum(c for _, _, c in manifest)
+        self.published += sum(c for *_, c in manifest)
         k = self.k + 1
         return self._step(k, manifest, final=k >= self.ticks or self.stopping)
 

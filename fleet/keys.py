@@ -3,9 +3,16 @@
 Nodes speak in *topics* (``robot/3/sim``); a transport maps a topic to a key expression
 ``fleet/<run>/<topic>``. The ``<run>`` segment keeps concurrent runs apart. Patterns use
 Zenoh's chunk wildcards: ``*`` matches one chunk, ``**`` any number of chunks.
+
+*Spatial* topics (:data:`SPATIAL`: the robots' simulator states) carry the sender's cell
+(:mod:`fleet.cells`) as one more chunk, ``fleet/<run>/robot/3/sim/4_-1``, so that a robot
+subscribes only to the cells around it; a subscriber to the topic pattern itself hears
+every cell.
 """
 
 from __future__ import annotations
+
+from fleet import cells
 
 ROOT = "fleet"
 
@@ -29,12 +36,43 @@ ROBOT_TELEMETRY = pattern(TELEMETRY)
 ROBOT_STATS = pattern(STATS)
 
 
+SPATIAL = (SIM,)  # templates whose keys end in the sender's cell
+_SPATIAL_PATTERNS = tuple(pattern(t) for t in SPATIAL)
+
+
 def sim(robot_id: int) -> str:
     return SIM.format(robot_id=robot_id)
 
 
 def key(run: str, topic: str) -> str:
     return f"{ROOT}/{run}/{topic}"
+
+
+def is_spatial(topic: str) -> bool:
+    """True for a topic (or topic pattern) of a spatial template."""
+    return any(matches(p, topic) for p in _SPATIAL_PATTERNS)
+
+
+def data_key(run: str, topic: str, cell: cells.Cell | None = None) -> str:
+    """The key a sample on ``topic`` is published under (``cell``: a spatial topic's cell)."""
+    return key(run, topic) if cell is None else f"{key(run, topic)}/{cells.chunk(cell)}"
+
+
+def subscriber_key(run: str, pattern: str, cell: cells.Cell | None = None) -> str:
+    """The key expression that subscribes to ``pattern``: in one cell, or (``None``) in all."""
+    if not is_spatial(pattern):
+        return key(run, pattern)
+    return f"{key(run, pattern)}/{'**' if cell is None else cells.chunk(cell)}"
+
+
+def split_key(run: str, key_expr: str) -> tuple[str, cells.Cell | None]:
+    """(topic, cell) of a sample's key; ``KeyError`` if it is not of this run, ``ValueError``
+    if a spatial key's cell chunk is malformed."""
+    topic = topic_from_key(run, key_expr)
+    head, sep, last = topic.rpartition("/")
+    if sep and is_spatial(head) and not is_spatial(topic):
+        return head, cells.parse_chunk(last)
+    return topic, None
 
 
 def topic_from_key(run: str, key_expr: str) -> str:

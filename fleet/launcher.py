@@ -359,7 +359,7 @@ class Launcher:
                     reason = re.sub(r" at /\S+", "", str(exc).splitlines()[0]).rstrip(".] ")
                     raise _usage(f"cannot open the Zenoh router on {', '.join(self.endpoints)}: {reason}") from None
                 with router as session:
-                    self.bus = bus = transport.Bus(session, self.run_id)
+                    self.bus = bus = transport.Bus(session, self.run_id, self.s.radio.cell_m)
                     bus.subscribe(keys.CLOCK_DONE_ALL, wake=True)
                     for pat in self.collect:
                         bus.subscribe(pat)
@@ -600,7 +600,7 @@ class Launcher:
 
         want: Counter[str] = Counter()
         for d in self.stats.finals.values():
-            for t, r, n in d.counts:
+            for t, r, _, n in d.counts:
                 topic = manifest_topic(t, r)
                 if any(keys.matches(p, topic) for p in self.collect):
                     want[topic] += n
@@ -680,7 +680,7 @@ class Launcher:
             "robots_crashed": sum(1 for c in crashed if c.kind == "robot"),
             "crashed_nodes": ",".join(c.name for c in crashed),
             "malformed_dropped": sum(r.malformed for r in reps.values()) + (self.bus.malformed if hasattr(self, "bus") else 0),
-            "messages_published": sum(n for d in self.stats.finals.values() for _, _, n in d.counts),
+            "messages_published": sum(n for d in self.stats.finals.values() for *_, n in d.counts),
             "live_changes": len(getattr(self, "forwarded", [])),
             "live_change_ticks": ",".join(str(k) for k, _ in getattr(self, "forwarded", [])),
             "time_to_first_tick_s": (self.t_first - self.t_launch + self.age_at_launch) if self.t_first else math.nan,
@@ -693,6 +693,9 @@ class Launcher:
             "cpu_s_robot_mean": mean([r.cpu_s for r in robots]),
             "cpu_s_robot_max": max((r.cpu_s for r in robots), default=math.nan),
             "wait_s_robot_mean": mean([r.wait_s for r in robots]),
+            "sims_received_per_robot_tick": mean([r.spatial_received / r.ticks for r in robots if r.ticks]),
+            "sims_outside_area": sum(r.outside_area for r in robots),
+            "cell_changes_per_robot": mean([r.cell_changes for r in robots]),
             "compute_s_robot_mean": mean([r.compute_s for r in robots]),
             "rss_mb_robot_mean": mean([r.rss_mb for r in robots]),
             "rss_mb_max": max((r.rss_mb for r in reps.values()), default=math.nan),

@@ -21,7 +21,7 @@ from typing import Any, ClassVar
 
 from fleet import keys
 
-VERSION = 1
+VERSION = 2  # 2: manifests name the spatial cell
 
 
 class DecodeError(ValueError):
@@ -37,9 +37,12 @@ def register(cls: type) -> type:
     """Class decorator: give a frozen message dataclass its codec and topic.
 
     The class needs ``TYPE`` (a unique u8) and ``TOPIC`` (a template from :mod:`fleet.keys`;
-    a ``{robot_id}`` in it is filled from the message's ``robot_id`` field). Subsystems
+    a ``{robot_id}`` in it is filled from the message's ``robot_id`` field); a spatial one
+    (``keys.SPATIAL``) also ``PLACE``, the names of its x and y fields. Subsystems
     register their own messages this way, without editing this module.
     """
+    if hasattr(cls, "PLACE") != keys.is_spatial(keys.pattern(cls.TOPIC)):
+        raise TypeError(f"{cls.__name__}: a message has a PLACE exactly when its topic is in keys.SPATIAL")
     if cls.TYPE in _BY_ID:
         raise TypeError(f"message type id {cls.TYPE} used twice ({_BY_ID[cls.TYPE].cls.__name__}, {cls.__name__})")
     codec = _Codec(cls)
@@ -139,11 +142,13 @@ class SimState:
     """A robot's simulator state: the only robot-to-robot data (Section 4.2).
 
     ``emu_x``/``emu_y`` is the sender's *true* position at send time, an emulation-only
-    header the radio uses for its range gate; the receiving controller never sees it.
+    header the radio uses for its range gate and the transport for its spatial cell
+    (``PLACE``, :mod:`fleet.cells`); the receiving controller never sees it.
     """
 
     TYPE: ClassVar[int] = 1
     TOPIC: ClassVar[str] = keys.SIM
+    PLACE: ClassVar[tuple[str, str]] = ("emu_x", "emu_y")  # the fields that give its cell
     robot_id: int
     tick: int
     t_s: float

@@ -20,6 +20,13 @@ little nicer than it: the launcher is the router and the clock, everyone's criti
 
 Data arrives in FIFO channels that Zenoh fills without the GIL (:class:`fleet.transport.Bus`);
 only clock ticks wake the loop. A tick whose inputs are not all here yet polls for them.
+
+A node with a listening area (a robot, ``area_for``; :mod:`fleet.cells`) subscribes to the
+simulator states of its area's cells only. After tick ``k`` it holds the cells of the areas
+for ticks ``k`` and ``k + 1`` (declared before its ``Done(k)``, hence before anyone publishes
+in tick ``k + 1``) and waits only for the manifest's states from cells of the area of their
+tick; a state from another cell that slips through while subscriptions change is discarded,
+so what the node hears is what :mod:`fleet.inproc` delivers.
 ``FLEET_PROFILE=DIR`` writes a CPU-time profile of every node to ``DIR/<node>.prof``.
 """
 
@@ -143,6 +150,13 @@ class Host:
         self._m, self._keys = m, keys
         self._Tick, self._Received = Tick, Received
         self.initial = [msg for msg in nodes.initial_inbox(s) if self.wants(m.topic_of(msg))]
+        area_for = getattr(node, "area_for", None)
+        self.area_for = area_for if area_for is not None and area_for(0) is not None else None
+        self.spatial = [p for p in node.subscriptions if keys.is_spatial(p)] if self.area_for else []
+        self.outside_area = 0  # spatial samples from outside the area, discarded
+        from fleet.cells import cell_from_id, cell_id
+
+        self._cell_id, self._cell_from_id = cell_id, cell_from_id
 
     # -------------------------------------------------------------- helpers
 
@@ -182,42 +196,61 @@ class Host:
             elif item.stamp is None:
                 self.bus.drop("unstamped data", item.topic)
             else:
+                if item.cell is not None and self.area_for is not None:
+                    area = self.area_for(item.stamp)
+                    if area is not None and item.cell not in area:
+                        self.outside_area += 1
+                        continue
                 self.bins.setdefault(item.stamp, {}).setdefault(item.topic, []).append(item.msg)
 
-    def send(self, msgs: list[Any], k: int) -> tuple[tuple[int, int, int], ...]:
+    def send(self, msgs: list[Any], k: int) -> tuple[tuple[int, int, int, int], ...]:
         """Publish a tick's outputs stamped ``k``; return their manifest."""
         from fleet.runtime_messages import manifest_entry
 
-        c: Counter[tuple[int, int]] = Counter()
+        c: Counter[tuple[int, int, int]] = Counter()
         for msg in msgs:
-            self.bus.publish(msg, k)
-            c[manifest_entry(msg)] += 1
-        self.totals.update(c)
-        return tuple((t, r, n) for (t, r), n in sorted(c.items()))
+            _, cell = self.bus.publish(msg, k)
+            c[(*manifest_entry(msg), -1 if cell is None else self._cell_id(cell))] += 1
+        for e, n in c.items():
+            self.totals[e[:2]] += n
+        return tuple((t, r, cell, n) for (t, r, cell), n in sorted(c.items()))
 
-    def done(self, k: int, counts: tuple[tuple[int, int, int], ...], final: bool = False) -> None:
+    def follow_area(self, k: int) -> None:
+        """After tick ``k``: hold the cells of the areas for ticks ``k`` and ``k + 1``."""
+        if self.area_for is not None:
+            cells = (self.area_for(k) or frozenset()) | (self.area_for(k + 1) or frozenset())
+            for pat in self.spatial:
+                self.bus.set_cells(pat, cells)
+
+    def done(self, k: int, counts: tuple[tuple[int, int, int, int], ...], final: bool = False) -> None:
         from fleet.runtime_messages import Done
 
         if self.is_recorder:
             return
         self.bus.publish(Done(self.nid, k, final, counts), k)
 
-    def wanted(self, manifest: tuple[tuple[int, int, int], ...]) -> list[tuple[str, int]]:
-        """The (topic, count) entries of a manifest this node subscribes to (cached: a run
-        has a handful of distinct manifests, e.g. with and without the radio's sims)."""
-        w = self._wanted_cache.get(manifest)
+    def wanted(self, manifest: tuple[tuple[int, int, int, int], ...], k: int) -> list[tuple[str, int]]:
+        """The (topic, count) entries of tick ``k``'s manifest this node subscribes to, in its
+        area (cached: a run has a handful of distinct manifests and areas)."""
+        area = self.area_for(k) if self.area_for is not None else None
+        w = self._wanted_cache.get((manifest, area))
         if w is None:
-            w = [(topic, c) for typ, rid, c in manifest if self.wants(topic := self.topic(typ, rid))]
+            counts: Counter[str] = Counter()
+            for typ, rid, cell, c in manifest:
+                if self.wants(topic := self.topic(typ, rid)) and (
+                        area is None or cell < 0 or self._cell_from_id(cell) in area):
+                    counts[topic] += c
+            w = list(counts.items())
             if len(self._wanted_cache) > 64:
                 self._wanted_cache.clear()
-            self._wanted_cache[manifest] = w
+            self._wanted_cache[(manifest, area)] = w
         return w
 
     def inputs(self, t: Any) -> list[Any] | None:
         """Tick ``t.tick``'s inbox if every message its manifest promises is here, else None."""
         b = self.bins.get(t.tick - 1, {})
         inbox: list[Any] = list(self.initial) if t.tick == 0 else []
-        for topic, count in self.wanted(t.manifest):
+        for topic, count in self.wanted(t.manifest, t.tick - 1):
             got = b.get(topic, ())
             if len(got) < count:
                 return None
@@ -226,8 +259,8 @@ class Host:
 
     def missing(self, t: Any) -> str:
         b = self.bins.get(t.tick - 1, {})
-        miss = [f"{self.topic(ty, r)} {len(b.get(self.topic(ty, r), ()))}/{c}" for ty, r, c in t.manifest
-                if self.wants(self.topic(ty, r)) and len(b.get(self.topic(ty, r), ())) < c]
+        miss = [f"{topic} {len(b.get(topic, ()))}/{c}" for topic, c in self.wanted(t.manifest, t.tick - 1)
+                if len(b.get(topic, ())) < c]
         return ", ".join(miss[:8]) + (" ..." if len(miss) > 8 else "")
 
     def prune(self, k: int) -> None:
@@ -239,6 +272,7 @@ class Host:
         out = self.node.tick(k, inbox)
         self.compute_s += time.perf_counter() - t0
         counts = self.send(out, k)
+        self.follow_area(k)  # before Done(k): in force when tick k + 1 is published
         if self.clock == "lockstep":  # the realtime clock waits for nobody
             self.done(k, counts)
         self.ticks_run += 1
@@ -250,7 +284,10 @@ class Host:
 
         self.bus.subscribe(keys.CLOCK_TICK, wake=True)
         for pat in self.node.subscriptions:
-            self.bus.subscribe(pat)
+            if pat in self.spatial:
+                self.bus.set_cells(pat, self.area_for(0), counted=False)
+            else:
+                self.bus.subscribe(pat)
         token = self.bus.alive(self.node.name)
         self.startup_s = time.time() - _T_START
         log.info("%s ready after %.2f s", self.node.name, self.startup_s)
@@ -356,10 +393,12 @@ class Host:
         counts = list(self.send(self.node.finish(), k))
         ru = resource.getrusage(resource.RUSAGE_SELF)
         misses, late_s = (self.rt.misses, self.rt.max_late_s) if self.rt is not None else (0, 0.0)
+        spatial = sum(n for topic, n in self.bus.received.items() if self._keys.is_spatial(topic))
         report = NodeReport(self.nid, self.ticks_run, ru.ru_utime + ru.ru_stime, ru.ru_maxrss / 1024.0, pss_mb(),
-                            self.bus.malformed, misses, late_s * 1e3, self.wait_s, self.compute_s, self.startup_s)
+                            self.bus.malformed, misses, late_s * 1e3, self.wait_s, self.compute_s, self.startup_s,
+                            spatial, self.outside_area, self.bus.cell_changes)
         counts += self.send([report], k)
-        totals = tuple((t, r, n) for (t, r), n in sorted(self.totals.items()))
+        totals = tuple((t, r, -1, n) for (t, r), n in sorted(self.totals.items()))
         self.done(k, totals, final=True)
         log.info("%s finished: %d ticks, %.2f s CPU, %d malformed, %d deadline misses",
                  self.node.name, self.ticks_run, report.cpu_s, report.malformed, report.deadline_misses)
@@ -399,7 +438,7 @@ def host_main(run_dir: Path, kind: str, index: int, parent_pid: int, s: Any = No
     # loop, so that the session is closed on the way out
     with transport.open_session(transport.client_config([cfg["endpoint"]]), timeout_s=60.0) as session:
         stop = _Stop()
-        bus = transport.Bus(session, cfg["run"])
+        bus = transport.Bus(session, cfg["run"], s.radio.cell_m)
         host = Host(node, node_id(kind, index), s, bus, clock=cfg["clock"], stop=stop, parent_pid=parent_pid)
         prof_dir = os.environ.get("FLEET_PROFILE")  # development aid: cProfile every node
         if not prof_dir:

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from fleet import estimation, keys, radio
+from fleet import cells, estimation, keys, radio
 from fleet import messages as m
 from fleet.control import kanayama, simulator
 from fleet.control.baselines import PI, Proportional
@@ -134,12 +134,33 @@ class RobotNode:
         self.counts = dict(sent=0, heard=0, delivered=0, dropped_range=0, dropped_loss=0)
         self.latency_hist: dict[int, int] = {}
         self.subscriptions = (keys.ROBOT_SIM, keys.TARGET, keys.POSES, keys.IMPAIR)
+        # the spatial cells it listens to (fleet.cells): the area in force for the messages
+        # published during tick j is _listen[j]; None: it hears the whole fleet
+        rs = s.radio
+        self.area = cells.area(x, y, rs.range_m, rs.cell_margin_m, rs.cell_m) if rs.cell_m > 0 else None
+        self._listen = {0: self.area.cells} if self.area is not None else None
 
     # ------------------------------------------------------------------ emulated radio
+
+    def area_for(self, published_tick: int) -> frozenset[cells.Cell] | None:
+        """The cells whose simulator states published during that tick this robot hears
+        (``None``: every cell, or a tick it no longer remembers)."""
+        return None if self._listen is None else self._listen.get(published_tick)
+
+    def _follow(self, k: int) -> None:
+        """End of tick ``k``: the area for the messages published during tick ``k + 1``."""
+        rs = self.s.radio
+        self.area = cells.follow(self.area, self.truth.x, self.truth.y, self.radio.range_m, rs.cell_margin_m, rs.cell_m)
+        self._listen[k + 1] = self.area.cells
+        self._listen.pop(k - 3, None)
 
     def _hear(self, k: int, msg: m.SimState) -> None:
         if msg.robot_id == self.id:
             return
+        if self._listen is not None:  # outside the area: never reaches this robot's receiver
+            area = self._listen.get(msg.tick - 1)  # msg.tick: the tick after its publication
+            if area is not None and cells.cell_of(msg.emu_x, msg.emu_y, self.s.radio.cell_m) not in area:
+                return
         self.counts["heard"] += 1
         d = math.hypot(msg.emu_x - self.truth.x, msg.emu_y - self.truth.y)
         bad = self.link_bad.get(msg.robot_id, False)
@@ -195,6 +216,8 @@ class RobotNode:
             if j % every == 0:
                 self._guide(t, nb, tg)
             self._step(t)
+        if self._listen is not None:
+            self._follow(k)
         out: list[m.Message] = []
         k1 = k + 1
         t1 = k1 * s.run.tick_s

@@ -6,7 +6,9 @@ per-node topics (``clock/done/<node id>``, ``runtime/<node id>/report``) carry i
 data topics carry a robot id, so :func:`fleet.messages.check_sender` checks them the same way.
 
 A *manifest* lists what was published during one tick as ``(message type, robot id or -1,
-count)`` records; ``(type, robot id)`` names the topic (:func:`manifest_topic`).
+cell id or -1, count)`` records; ``(type, robot id)`` names the topic (:func:`manifest_topic`),
+the cell id (:func:`fleet.cells.cell_id`) the spatial cell it was published under, so that a
+robot waits only for the simulator states of the cells it listens to.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ TARGET_NODE, POSITIONING_NODE, RECORDER_NODE = 0, 1, -1
 ROBOT_NODE0 = 2
 _FIXED = {"target": TARGET_NODE, "positioning": POSITIONING_NODE, "recorder": RECORDER_NODE}
 
-Manifest = tuple[tuple[int, int, int], ...]
+Manifest = tuple[tuple[int, int, int, int], ...]
 
 
 def node_id(kind: str, index: int = 0) -> int:
@@ -63,11 +65,11 @@ def data_patterns() -> tuple[str, ...]:
 
 def merge(parts: Iterable[Manifest]) -> Manifest:
     """Sum several manifests into one, sorted (the same bytes whatever order they came in)."""
-    tot: dict[tuple[int, int], int] = {}
+    tot: dict[tuple[int, int, int], int] = {}
     for part in parts:
-        for t, r, c in part:
-            tot[(t, r)] = tot.get((t, r), 0) + c
-    return tuple((t, r, c) for (t, r), c in sorted(tot.items()))
+        for t, r, cell, c in part:
+            tot[(t, r, cell)] = tot.get((t, r, cell), 0) + c
+    return tuple((t, r, cell, c) for (t, r, cell), c in sorted(tot.items()))
 
 
 class _NodeTopic:
@@ -92,7 +94,7 @@ class Tick:
     final: bool
     epoch_s: float
     rate: float
-    manifest: tuple[tuple[int, int, int], ...]
+    manifest: tuple[tuple[int, int, int, int], ...]
 
 
 @m.register
@@ -106,7 +108,7 @@ class Done(_NodeTopic):
     node: int
     tick: int
     final: bool
-    counts: tuple[tuple[int, int, int], ...]
+    counts: tuple[tuple[int, int, int, int], ...]
 
 
 @m.register
@@ -127,3 +129,6 @@ class NodeReport(_NodeTopic):
     wait_s: float  # wall time spent waiting for the clock and for inputs
     compute_s: float  # wall time spent inside the node's tick() and finish()
     startup_s: float  # from process start to ready (subscribed, token declared)
+    spatial_received: int  # samples on spatial topics (simulator states) the transport brought
+    outside_area: int  # of those, discarded: from a cell outside the area of their tick
+    cell_changes: int  # cell subscribers declared or undeclared as the node moved

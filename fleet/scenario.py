@@ -162,6 +162,8 @@ class RadioSpec:
     jitter_ms: float = 0.0
     neighbour_timeout_s: float = 0.5
     links: tuple[LinkSpec, ...] = ()
+    cell_m: float = 8.0  # spatial cells a robot listens to (fleet.cells); 0: hear the whole fleet
+    cell_margin_m: float = 1.0  # listening area: range_m + this around an anchor (hysteresis)
 
 
 @dataclass(frozen=True)
@@ -318,6 +320,8 @@ def validate(s: Scenario) -> None:
     _require(rad.burst_len >= 1, f"radio.burst_len must be >= 1, got {rad.burst_len}")
     _require(rad.burst_len == 1 or rad.loss * rad.burst_len < 1, "radio: with burst losses need loss * burst_len < 1")
     _require(rad.latency_ms >= 0 and rad.jitter_ms >= 0, "radio latency and jitter must be >= 0")
+    _require(rad.cell_m >= 0, f"radio.cell_m must be >= 0 (0: no cells), got {rad.cell_m}")
+    _require(rad.cell_margin_m > 0, f"radio.cell_margin_m must be > 0, got {rad.cell_margin_m}")
     for ln in rad.links:
         _require(0 <= ln.loss <= 1 and ln.latency_ms >= 0, "radio.links: need 0 <= loss <= 1 and latency_ms >= 0")
     validate_positioning(s.positioning, ScenarioError)

@@ -5,8 +5,10 @@ on ``tcp/127.0.0.1:<free port>`` and every node process a client of it: clients 
 router are relayed, peers are not (Zenoh 1.9+), and clients need no mesh of connections.
 Multicast scouting and gossip are off; only explicit endpoints are used.
 
-:class:`Bus` is what a process sees of it. Nodes speak in topics; :func:`key` maps a topic to
-its key expression (the one place to add spatial cells later). Every data sample carries an
+:class:`Bus` is what a process sees of it. Nodes speak in topics; :mod:`fleet.keys` maps a
+topic to its key expression, with the sender's cell for a spatial message (:mod:`fleet.cells`:
+a robot subscribes only to the cells of its listening area, and changes them as it moves,
+:meth:`Bus.subscribe_cell`). Every data sample carries an
 8-byte *stamp* attachment, the tick it was published in, so a receiver can sort samples by
 tick whatever order they arrive in. Data subscribers use FIFO channels that Zenoh fills
 without the GIL; the node's own loop drains them in :meth:`Bus.poll`, where decoding and
@@ -28,7 +30,7 @@ from typing import Any, Iterable, NamedTuple
 
 import zenoh
 
-from fleet import keys
+from fleet import cells, keys
 from fleet import messages as m
 
 log = logging.getLogger("fleet.transport")
@@ -110,11 +112,13 @@ def read_stamp(att: bytes | None) -> int | None:
 
 
 class Received(NamedTuple):
-    """A decoded, validated sample: its topic, the message, the tick it was published in."""
+    """A decoded, validated sample: its topic, the message, the tick it was published in,
+    and the cell it was published under (spatial topics with cells on, else ``None``)."""
 
     topic: str
     msg: m.Message
     stamp: int | None
+    cell: cells.Cell | None = None
 
 
 class Request(NamedTuple):
@@ -141,13 +145,18 @@ class Bus:
         The open session (router or client).
     run : str
         The run's key segment.
+    cell_m : float
+        Side of the spatial cells (the scenario's ``radio.cell_m``; 0: no cells).
     """
 
-    def __init__(self, session: zenoh.Session, run: str):
-        self.session, self.run = session, run
+    def __init__(self, session: zenoh.Session, run: str, cell_m: float = 0.0):
+        self.session, self.run, self.cell_m = session, run, cell_m
+        self._cell_subs: dict[tuple[str, cells.Cell], Any] = {}
+        self.cell_changes = 0  # cell subscribers declared and undeclared after the first
         self._q: queue.SimpleQueue[tuple[int, Any]] = queue.SimpleQueue()
         self._subs: list[Any] = []
         self._fifos: list[Any] = []  # data subscribers with FIFO channels, drained by poll()
+        self._spill: list[Any] = []  # what undeclared cell subscribers held, for the next poll
         self._pubs: dict[str, zenoh.Publisher] = {}
         self._types: dict[str, type | None] = {}
         self.malformed = 0
@@ -166,7 +175,7 @@ class Bus:
         for everyone). ``wake``: a callback run on a Python thread instead, which also
         ends a waiting :meth:`poll`; for the few messages a loop waits for (ticks, dones).
         """
-        k = key(self.run, pattern)
+        k = keys.subscriber_key(self.run, pattern)
         if wake:
             q = self._q
 
@@ -178,6 +187,25 @@ class Bus:
             sub = self.session.declare_subscriber(k, zenoh.handlers.FifoChannel(FIFO_CAPACITY))
             self._subs.append(sub)
             self._fifos.append(sub)
+
+    def set_cells(self, pattern: str, wanted: Iterable[cells.Cell], counted: bool = True) -> None:
+        """Subscribe to spatial ``pattern`` in exactly the cells ``wanted``: declare the new
+        ones, undeclare the others (after taking what they hold). ``counted``: add to
+        :attr:`cell_changes` (not for the first declaration)."""
+        wanted = set(wanted)
+        have = {c for p, c in self._cell_subs if p == pattern}
+        for c in have - wanted:
+            sub = self._cell_subs.pop((pattern, c))
+            self._fifos.remove(sub)
+            self._take(sub, self._spill)
+            sub.undeclare()
+        for c in sorted(wanted - have):
+            sub = self.session.declare_subscriber(keys.subscriber_key(self.run, pattern, c),
+                                                  zenoh.handlers.FifoChannel(FIFO_CAPACITY))
+            self._cell_subs[(pattern, c)] = sub
+            self._fifos.append(sub)
+        if counted:
+            self.cell_changes += len(have ^ wanted)
 
     def accept_requests(self) -> None:
         """Receive :class:`Request` items: control messages tools ask to be forwarded."""
@@ -203,22 +231,35 @@ class Bus:
         """Declare this node alive; the token vanishes with the process (even on SIGKILL)."""
         return self.session.liveliness().declare_token(keys.liveliness_key(self.run, name))
 
-    def _publisher(self, topic: str) -> zenoh.Publisher:
-        pub = self._pubs.get(topic)
+    def _publisher(self, topic: str, cell: cells.Cell | None = None) -> zenoh.Publisher:
+        pub = self._pubs.get((topic, cell))
         if pub is None:
             # BLOCK: a full queue waits instead of dropping; lockstep counts every sample
-            pub = self.session.declare_publisher(key(self.run, topic), congestion_control=zenoh.CongestionControl.BLOCK)
-            self._pubs[topic] = pub
+            pub = self.session.declare_publisher(keys.data_key(self.run, topic, cell),
+                                                 congestion_control=zenoh.CongestionControl.BLOCK)
+            if len(self._pubs) > 256:  # a robot crossing the arena leaves cells behind
+                for old in self._pubs.values():
+                    old.undeclare()
+                self._pubs.clear()
+            self._pubs[(topic, cell)] = pub
         return pub
 
     # -------------------------------------------------------------- sending
 
-    def publish(self, msg: m.Message, k: int | None = None) -> str:
-        """Publish a message on its topic, stamped with tick ``k``; return the topic."""
+    def cell_of(self, msg: m.Message) -> cells.Cell | None:
+        """The cell a message is published under (``None``: not spatial, or no cells)."""
+        place = getattr(msg, "PLACE", None)
+        if place is None or self.cell_m <= 0:
+            return None
+        return cells.cell_of(getattr(msg, place[0]), getattr(msg, place[1]), self.cell_m)
+
+    def publish(self, msg: m.Message, k: int | None = None) -> tuple[str, cells.Cell | None]:
+        """Publish a message on its topic, stamped with tick ``k``; return (topic, cell)."""
         topic = m.topic_of(msg)
-        self._publisher(topic).put(m.encode(msg), attachment=None if k is None else stamp(k))
+        cell = self.cell_of(msg)
+        self._publisher(topic, cell).put(m.encode(msg), attachment=None if k is None else stamp(k))
         self.published[topic] += 1
-        return topic
+        return topic, cell
 
     def put_raw(self, topic: str, payload: bytes, attachment: bytes | None = None) -> None:
         """Publish arbitrary bytes on a topic (tools and tests; nodes use :meth:`publish`)."""
@@ -254,11 +295,17 @@ class Bus:
         return out
 
     def _drain(self, out: list[Any]) -> None:
+        if self._spill:
+            out.extend(self._spill)
+            self._spill.clear()
         for sub in self._fifos:
-            while (sample := sub.try_recv()) is not None:
-                got = self._accept(sample)
-                if got is not None:
-                    out.append(got)
+            self._take(sub, out)
+
+    def _take(self, sub: Any, out: list[Any]) -> None:
+        while (sample := sub.try_recv()) is not None:
+            got = self._accept(sample)
+            if got is not None:
+                out.append(got)
 
     def _presence(self, sample: zenoh.Sample) -> Presence | None:
         try:
@@ -288,11 +335,15 @@ class Bus:
     def _accept(self, sample: zenoh.Sample, request: bool = False) -> Received | None:
         key_expr = str(sample.key_expr)
         try:
-            topic = keys.topic_from_key(self.run, key_expr)
             if request:
-                topic = topic[len(keys.request_topic("")):]
+                topic, cell = keys.topic_from_key(self.run, key_expr)[len(keys.request_topic("")):], None
+            else:
+                topic, cell = keys.split_key(self.run, key_expr)
         except KeyError:
             self.drop("foreign key", key_expr)
+            return None
+        except ValueError:
+            self.drop("malformed cell in the key", key_expr)
             return None
         if sample.kind != zenoh.SampleKind.PUT:
             self.drop("not a put", key_expr)
@@ -315,6 +366,9 @@ class Bus:
         if m.topic_of(msg) != topic:  # with the type check above: fleet.messages.check_sender
             self.drop("sender does not match the key", key_expr)
             return None
+        if not request and cell != self.cell_of(msg):
+            self.drop("cell does not match the key", key_expr)
+            return None
         if request:
             return Received(topic, msg, None)
         att = sample.attachment
@@ -324,7 +378,7 @@ class Bus:
             self.drop(str(exc), key_expr)
             return None
         self.received[topic] += 1
-        return Received(topic, msg, st)
+        return Received(topic, msg, st, cell)
 
 
 # ----------------------------------------------------------------------------- tools

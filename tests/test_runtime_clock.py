@@ -25,13 +25,13 @@ def test_node_ids_round_trip():
 
 
 def test_runtime_messages_codec_and_sender_check():
-    d = rm.Done(5, 12, False, ((m.SimState.TYPE, 3, 1), (m.Truth.TYPE, 3, 1)))
+    d = rm.Done(5, 12, False, ((m.SimState.TYPE, 3, -1, 1), (m.Truth.TYPE, 3, -1, 1)))
     assert m.decode(m.encode(d)) == d
     assert m.topic_of(d) == "clock/done/5"
     assert m.check_sender("clock/done/5", d) and not m.check_sender("clock/done/6", d)
-    t = rm.Tick(3, False, 0.0, 1.0, ((m.TargetState.TYPE, -1, 1),))
+    t = rm.Tick(3, False, 0.0, 1.0, ((m.TargetState.TYPE, -1, -1, 1),))
     assert m.decode(m.encode(t)) == t and m.check_sender(keys.CLOCK_TICK, t)
-    r = rm.NodeReport(2, 100, 1.5, 80.0, 30.0, 0, 0, 0.0, 0.3, 0.25, 0.2)
+    r = rm.NodeReport(2, 100, 1.5, 80.0, 30.0, 0, 0, 0.0, 0.3, 0.25, 0.2, 500, 3, 12)
     assert m.decode(m.encode(r)) == r and m.topic_of(r) == "runtime/2/report"
 
 
@@ -53,21 +53,21 @@ def test_manifest_topics_and_merge():
     assert rm.manifest_entry(tgt) == (m.TargetState.TYPE, -1)
     assert rm.manifest_topic(*rm.manifest_entry(sim)) == m.topic_of(sim)
     assert rm.manifest_topic(*rm.manifest_entry(tgt)) == m.topic_of(tgt)
-    a = ((1, 3, 1), (2, 3, 1))
-    b = ((2, 3, 2), (4, -1, 1))
-    assert rm.merge([a, b]) == rm.merge([b, a]) == ((1, 3, 1), (2, 3, 3), (4, -1, 1))
+    a = ((1, 3, -1, 1), (2, 3, -1, 1))
+    b = ((2, 3, -1, 2), (4, -1, -1, 1))
+    assert rm.merge([a, b]) == rm.merge([b, a]) == ((1, 3, -1, 1), (2, 3, -1, 3), (4, -1, -1, 1))
 
 
 def test_lockstep_barrier_waits_for_every_member():
     ls = Lockstep(ticks=3, members={0, 1, 2}, tick_s=0.05)
     step = ls.start()
     assert step.tick.tick == 0 and not step.tick.final and step.tick.manifest == ()
-    assert ls.on_done(rm.Done(0, 0, False, ((4, -1, 1),))) is None
+    assert ls.on_done(rm.Done(0, 0, False, ((4, -1, -1, 1),))) is None
     assert ls.on_done(rm.Done(1, 0, False, ())) is None
     assert ls.on_done(rm.Done(1, 0, False, ())) is None  # a duplicate changes nothing
     assert ls.on_done(rm.Done(2, 1, False, ())) is None  # the wrong tick is ignored
-    step = ls.on_done(rm.Done(2, 0, False, ((1, 0, 1), (2, 0, 1))))
-    assert step.tick.tick == 1 and step.tick.manifest == ((1, 0, 1), (2, 0, 1), (4, -1, 1))
+    step = ls.on_done(rm.Done(2, 0, False, ((1, 0, -1, 1), (2, 0, -1, 1))))
+    assert step.tick.tick == 1 and step.tick.manifest == ((1, 0, -1, 1), (2, 0, -1, 1), (4, -1, -1, 1))
     for n in (0, 1, 2):
         step = ls.on_done(rm.Done(n, 1, False, ())) or step
     assert step.tick.tick == 2
@@ -80,9 +80,9 @@ def test_lockstep_drops_a_dead_node():
     ls = Lockstep(ticks=10, members={0, 1, 2}, tick_s=0.05)
     ls.start()
     ls.on_done(rm.Done(0, 0, False, ()))
-    ls.on_done(rm.Done(2, 0, False, ((1, 0, 1),)))
+    ls.on_done(rm.Done(2, 0, False, ((1, 0, -1, 1),)))
     step = ls.drop(1)  # node 1 dies mid-tick: the barrier completes without it
-    assert step.tick.tick == 1 and step.tick.manifest == ((1, 0, 1),)
+    assert step.tick.tick == 1 and step.tick.manifest == ((1, 0, -1, 1),)
     assert ls.members == {0, 2}
 
 
@@ -96,7 +96,7 @@ def test_lockstep_forwards_control_messages_at_their_tick():
     assert step.tick.tick == 1 and step.controls == ()
     step = ls.on_done(rm.Done(0, 1, False, ()))
     assert step.tick.tick == 2 and step.controls == (imp,)
-    assert step.tick.manifest == ((m.Impair.TYPE, -1, 1),)
+    assert step.tick.manifest == ((m.Impair.TYPE, -1, -1, 1),)
     ls.request(imp)  # as soon as possible: the next tick
     step = ls.on_done(rm.Done(0, 2, False, ()))
     assert step.tick.tick == 3 and step.controls == (imp,)
@@ -136,6 +136,8 @@ class FakeBus:
         self.inbox: list[Received] = []
         self.sent: list[tuple[m.Message, int | None]] = []
         self.malformed = 0
+        self.received: dict[str, int] = {}
+        self.cell_changes = 0
 
     def poll(self, timeout_s):
         out, self.inbox = self.inbox, []
@@ -143,7 +145,7 @@ class FakeBus:
 
     def publish(self, msg, k=None):
         self.sent.append((msg, k))
-        return m.topic_of(msg)
+        return m.topic_of(msg), None
 
     def drop(self, reason, key):
         self.malformed += 1
@@ -188,7 +190,7 @@ def test_host_waits_for_the_manifest_whatever_the_arrival_order(monkeypatch):
     inbox = host.inputs(host.pending[0])
     assert inbox == []
     # tick 1 says robots 1 and 2 each sent one sim in tick 0, and robot 2 one truth (not wanted)
-    t1 = rm.Tick(1, False, 0.0, 1.0, ((m.SimState.TYPE, 1, 1), (m.SimState.TYPE, 2, 1), (m.Truth.TYPE, 2, 1)))
+    t1 = rm.Tick(1, False, 0.0, 1.0, ((m.SimState.TYPE, 1, -1, 1), (m.SimState.TYPE, 2, -1, 1), (m.Truth.TYPE, 2, -1, 1)))
     bus.inbox = [Received("robot/2/sim", _sim(2, 0), 0)]  # robot 1's sim is late
     host.receive(0.0)
     assert host.inputs(t1) is None
@@ -213,7 +215,7 @@ def test_host_stops_at_a_final_tick_even_with_a_tick_waiting():
     s = load("ch4-flock-30").replace(run={"robots": 2, "duration_s": 1.0})
     bus, node = FakeBus(), EchoNode(0)
     host = Host(node, rm.node_id("robot", 0), s, bus, clock="lockstep", stop=_Stop(), parent_pid=os.getppid())
-    bus.inbox = [Received(keys.CLOCK_TICK, rm.Tick(0, False, 0.0, 1.0, ((m.SimState.TYPE, 1, 1),)), None),
+    bus.inbox = [Received(keys.CLOCK_TICK, rm.Tick(0, False, 0.0, 1.0, ((m.SimState.TYPE, 1, -1, 1),)), None),
                  Received(keys.CLOCK_TICK, rm.Tick(0, True, 0.0, 1.0, ()), None)]
     host.lockstep()  # tick 0 never gets its input: the run was cut
     assert node.inboxes == [] and host.final_tick == 0
@@ -227,7 +229,7 @@ def test_host_runs_ticks_and_reports_counts():
     s = load("ch4-flock-30").replace(run={"robots": 2, "duration_s": 0.1})  # 2 ticks
     bus, node = FakeBus(), EchoNode(0)
     host = Host(node, rm.node_id("robot", 0), s, bus, clock="lockstep", stop=_Stop(), parent_pid=os.getppid())
-    bus.inbox = [Received(keys.CLOCK_TICK, rm.Tick(1, False, 0.0, 1.0, ((m.SimState.TYPE, 0, 1),)), None),
+    bus.inbox = [Received(keys.CLOCK_TICK, rm.Tick(1, False, 0.0, 1.0, ((m.SimState.TYPE, 0, -1, 1),)), None),
                  Received(keys.CLOCK_TICK, rm.Tick(0, False, 0.0, 1.0, ()), None)]
     bus.inbox.reverse()  # tick 0 first; tick 1 waits for the sim below
 
@@ -245,8 +247,8 @@ def test_host_runs_ticks_and_reports_counts():
     assert len(node.inboxes) == 2 and [x.robot_id for x in node.inboxes[1]] == [0]
     dones = [msg for msg, _ in bus.sent if isinstance(msg, rm.Done)]
     assert [(d.tick, d.final) for d in dones] == [(0, False), (1, False), (2, True)]
-    assert dones[0].counts == ((m.SimState.TYPE, 0, 1), (m.Truth.TYPE, 0, 1))
-    totals = dict(((t, r), c) for t, r, c in dones[-1].counts)
+    assert dones[0].counts == ((m.SimState.TYPE, 0, -1, 1), (m.Truth.TYPE, 0, -1, 1))
+    totals = dict(((t, r), c) for t, r, _, c in dones[-1].counts)
     assert totals[(m.SimState.TYPE, 0)] == 2 and totals[(rm.NodeReport.TYPE, rm.node_id("robot", 0))] == 1
     stamps = {k for msg, k in bus.sent if isinstance(msg, m.SimState)}
     assert stamps == {0, 1}

@@ -157,6 +157,7 @@ class Bus:
         self._subs: list[Any] = []
         self._fifos: list[Any] = []  # data subscribers with FIFO channels, drained by poll()
         self._spill: list[Any] = []  # what undeclared cell subscribers held, for the next poll
+        self._keys: dict[str, tuple[str, cells.Cell | None]] = {}  # key expression -> (topic, cell)
         self._pubs: dict[str, zenoh.Publisher] = {}
         self._types: dict[str, type | None] = {}
         self.malformed = 0
@@ -332,13 +333,23 @@ class Bus:
         if self.malformed_reasons[reason] <= 3:
             log.warning("dropped a malformed sample on %s: %s", key_expr, reason)
 
+    def _split(self, key_expr: str) -> tuple[str, cells.Cell | None]:
+        """:func:`fleet.keys.split_key`, cached: a run has a few keys per robot and cell."""
+        got = self._keys.get(key_expr)
+        if got is None:
+            got = keys.split_key(self.run, key_expr)  # raises for a foreign or garbled key
+            if len(self._keys) > 8192:
+                self._keys.clear()
+            self._keys[key_expr] = got
+        return got
+
     def _accept(self, sample: zenoh.Sample, request: bool = False) -> Received | None:
         key_expr = str(sample.key_expr)
         try:
             if request:
                 topic, cell = keys.topic_from_key(self.run, key_expr)[len(keys.request_topic("")):], None
             else:
-                topic, cell = keys.split_key(self.run, key_expr)
+                topic, cell = self._split(key_expr)
         except KeyError:
             self.drop("foreign key", key_expr)
             return None

@@ -108,3 +108,38 @@ def test_client_without_router_fails_fast():
     with pytest.raises(Exception):
         tr.open_session(tr.client_config([ep]), timeout_s=0.3)
     assert time.monotonic() - t0 < 5.0
+
+
+def test_cells_route_a_state_only_to_the_subscribers_of_its_cell(fabric):
+    ep, router, client = fabric
+    every = tr.Bus(router.session, "t1", cell_m=8.0)  # a recorder: every cell
+    every.subscribe(keys.ROBOT_SIM)
+    pub = tr.Bus(client.session, "t1", cell_m=8.0)
+    with tr.open_session(tr.client_config([ep])) as s2:
+        near = tr.Bus(s2, "t1", cell_m=8.0)  # a robot listening to cell (0, 0) only
+        near.set_cells(keys.ROBOT_SIM, {(0, 0)}, counted=False)
+        time.sleep(0.2)
+        a = m.SimState(3, 1, 0.05, 1.0, 2.0, 0.5, 1.0, 0.0, 1.1, 2.1)  # cell (0, 0)
+        b = m.SimState(4, 1, 0.05, 9.0, 2.0, 0.5, 1.0, 0.0, 9.5, -0.5)  # cell (1, -1)
+        assert pub.publish(a, 1) == ("robot/3/sim", (0, 0))
+        assert pub.publish(b, 1) == ("robot/4/sim", (1, -1))
+        assert sorted((g.msg.robot_id, g.cell) for g in _collect(every, 2)) == [(3, (0, 0)), (4, (1, -1))]
+        time.sleep(0.2)
+        assert [(g.msg, g.cell) for g in near.poll(0.1)] == [(a, (0, 0))]
+        # the area moves: one cell undeclared, one declared
+        near.set_cells(keys.ROBOT_SIM, {(1, -1)})
+        assert near.cell_changes == 2
+        time.sleep(0.2)
+        pub.publish(a, 2)
+        pub.publish(b, 2)
+        time.sleep(0.3)
+        assert [g.msg for g in near.poll(0.1)] == [b]
+        # a state under another cell's key, or under a garbled cell, is counted and dropped
+        pub.put_raw("robot/3/sim/1_-1", m.encode(a), tr.stamp(3))
+        pub.put_raw("robot/3/sim/1_x", m.encode(a), tr.stamp(3))
+        pub.put_raw("robot/3/sim", m.encode(a), tr.stamp(3))  # no cell while cells are on
+        time.sleep(0.3)
+        assert near.poll(0.1) == [] and near.malformed == 1
+        every.poll(0.1)
+        assert every.malformed == 3
+        assert set(every.malformed_reasons) == {"cell does not match the key", "malformed cell in the key"}

@@ -1,0 +1,121 @@
+"""Spatial cells: coverage of the listening area, hysteresis, key mapping, and that cells
+never change what a robot hears within radio range."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from fleet import cells, inproc, keys
+from fleet import messages as m
+from fleet.scenario import load
+
+coord = st.floats(-500.0, 500.0, allow_nan=False)
+cell_size = st.floats(0.5, 20.0)
+radio_range = st.floats(0.5, 30.0)
+margin = st.floats(0.05, 5.0)
+
+
+@given(coord, coord, radio_range, margin, cell_size, st.floats(0, 1), st.floats(-math.pi, math.pi),
+       st.floats(0, 1), st.floats(-math.pi, math.pi))
+def test_area_holds_every_sender_in_range_while_within_the_margin(ax, ay, r, mg, c, f1, a1, f2, a2):
+    a = cells.area(ax, ay, r, mg, c)
+    # the receiver anywhere within `margin` (max-norm) of the anchor ...
+    x, y = ax + mg * f1 * math.cos(a1), ay + mg * f1 * math.sin(a1)
+    assert cells.covers(a, x, y, c)
+    # ... and a sender anywhere within range of it, the disk's rim included
+    sx, sy = x + r * f2 * math.cos(a2), y + r * f2 * math.sin(a2)
+    assert cells.cell_of(sx, sy, c) in a.cells
+    # and the area is no bigger than the square it is defined by, plus one cell each side
+    side = math.ceil(2 * (r + mg) / c) + 1
+    assert len(a.cells) <= side * side
+
+
+@given(coord, coord, radio_range, margin, cell_size, st.lists(st.tuples(st.floats(-1, 1), st.floats(-1, 1)), max_size=60))
+def test_follow_keeps_the_next_position_covered(x, y, r, mg, c, steps):
+    """A receiver moving at most margin/2 per tick is covered, at its next position, by the
+    area :func:`fleet.cells.follow` chose at the current one (the area in force one tick on)."""
+    a = cells.follow(None, x, y, r, mg, c)
+    for dx, dy in steps:
+        x, y = x + 0.5 * mg * dx, y + 0.5 * mg * dy
+        assert cells.covers(a, x, y, c)
+        a = cells.follow(a, x, y, r, mg, c)
+        assert max(abs(x - a.anchor_x), abs(y - a.anchor_y)) <= 0.5 * mg
+
+
+def test_hysteresis_a_robot_dithering_on_a_cell_boundary_keeps_its_area():
+    c, r, mg = 8.0, 8.0, 1.0
+    a0 = cells.follow(None, 16.0, 3.0, r, mg, c)  # on the boundary between cells 1 and 2
+    a = a0
+    for k in range(200):
+        a = cells.follow(a, 16.0 + 0.45 * math.sin(0.7 * k), 3.0, r, mg, c)  # |dx| < margin / 2
+    assert a is a0
+    a = cells.follow(a, 16.6, 3.0, r, mg, c)  # beyond margin / 2: a new anchor
+    assert a is not a0 and a.anchor_x == 16.6
+    assert cells.follow(a, 16.6, 3.0, 9.0, mg, c).range_m == 9.0  # a new range: a new area
+
+
+@given(st.integers(-cells.CELL_LIMIT, cells.CELL_LIMIT), st.integers(-cells.CELL_LIMIT, cells.CELL_LIMIT))
+def test_cell_id_and_chunk_round_trip(i, j):
+    assert cells.cell_from_id(cells.cell_id((i, j))) == (i, j)
+    assert cells.cell_id((i, j)) >= 0
+    assert cells.parse_chunk(cells.chunk((i, j))) == (i, j)
+
+
+@pytest.mark.parametrize("text", ["", "3", "3_", "_3", "a_b", "03_1", "+3_1", "3_1_2", "1_-0", "99999_0", "3 _1"])
+def test_malformed_chunks_are_refused(text):
+    with pytest.raises(ValueError):
+        cells.parse_chunk(text)
+
+
+def test_far_away_positions_clip_to_the_edge_cells():
+    assert cells.cell_of(1e12, -1e12, 1.0) == (cells.CELL_LIMIT, -cells.CELL_LIMIT)
+
+
+def test_spatial_keys():
+    assert keys.is_spatial(keys.ROBOT_SIM) and keys.is_spatial("robot/3/sim")
+    assert not keys.is_spatial(keys.ROBOT_TRUTH) and not keys.is_spatial("robot/3/sim/1_2")
+    assert keys.data_key("r", "robot/3/sim", (1, -2)) == "fleet/r/robot/3/sim/1_-2"
+    assert keys.data_key("r", "robot/3/sim") == "fleet/r/robot/3/sim"
+    assert keys.subscriber_key("r", keys.ROBOT_SIM, (1, -2)) == "fleet/r/robot/*/sim/1_-2"
+    assert keys.subscriber_key("r", keys.ROBOT_SIM) == "fleet/r/robot/*/sim/**"  # every cell, or none
+    assert keys.subscriber_key("r", keys.TARGET) == "fleet/r/target/state"
+    assert keys.split_key("r", "fleet/r/robot/3/sim/1_-2") == ("robot/3/sim", (1, -2))
+    assert keys.split_key("r", "fleet/r/robot/3/sim") == ("robot/3/sim", None)
+    assert keys.split_key("r", "fleet/r/robot/3/truth") == ("robot/3/truth", None)
+    with pytest.raises(ValueError):
+        keys.split_key("r", "fleet/r/robot/3/sim/x")
+    with pytest.raises(KeyError):
+        keys.split_key("r", "fleet/other/robot/3/sim/1_2")
+
+
+def test_only_spatial_topics_carry_a_place():
+    assert m.SimState.PLACE == ("emu_x", "emu_y")
+    with pytest.raises(TypeError, match="PLACE"):
+        @m.register
+        @dataclass(frozen=True)
+        class Unplaced:  # a spatial topic without a place
+            TYPE: ClassVar[int] = 200
+            TOPIC: ClassVar[str] = keys.SIM
+            robot_id: int
+
+
+@pytest.mark.parametrize("cell_m, margin_m", [(8.0, 1.0), (2.0, 0.5)])
+def test_cells_change_what_is_transported_not_what_is_heard_in_range(cell_m, margin_m):
+    """ch4-flock-30, 20 % loss and 50 ms latency: with cells (the scenario's 8 m, and small
+    2 m cells that robots cross all the time) the trajectory is bit-identical to a run in which
+    every robot hears every robot, while far fewer simulator states reach each receiver."""
+    s = load("ch4-flock-30").replace(run={"duration_s": 8.0}, radio={"loss": 0.2, "latency_ms": 50.0})
+    seed = s.run.seed
+    every, _ = inproc.run(s.replace(radio={"cell_m": 0.0}), seed)
+    spatial, _ = inproc.run(s.replace(radio={"cell_m": cell_m, "cell_margin_m": margin_m}), seed)
+    assert spatial.sha256() == every.sha256()
+    heard = lambda rec: sum(st.heard for st in rec.stats.values())  # noqa: E731
+    in_range = lambda rec: sum(st.delivered + st.dropped_loss for st in rec.stats.values())  # noqa: E731
+    assert in_range(spatial) == in_range(every) > 0
+    assert heard(spatial) < 0.8 * heard(every)

@@ -35,6 +35,9 @@ def _index(v: float, cell_m: float) -> int:
 
 def cell_of(x: float, y: float, cell_m: float) -> Cell:
     """The cell that holds point ``(x, y)``."""
+    i, j = math.floor(x / cell_m), math.floor(y / cell_m)
+    if -CELL_LIMIT <= i <= CELL_LIMIT and -CELL_LIMIT <= j <= CELL_LIMIT:
+        return (i, j)
     return (_index(x, cell_m), _index(y, cell_m))
 
 

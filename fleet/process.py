@@ -154,9 +154,10 @@ class Host:
         self.area_for = area_for if area_for is not None and area_for(0) is not None else None
         self.spatial = [p for p in node.subscriptions if keys.is_spatial(p)] if self.area_for else []
         self.outside_area = 0  # spatial samples from outside the area, discarded
-        from fleet.cells import cell_from_id, cell_id
+        from fleet.cells import cell_id
 
-        self._cell_id, self._cell_from_id = cell_id, cell_from_id
+        self._cell_id = cell_id
+        self._area_ids: dict[frozenset[Any], frozenset[int]] = {}  # area -> its cell ids
 
     # -------------------------------------------------------------- helpers
 
@@ -235,10 +236,14 @@ class Host:
         area = self.area_for(k) if self.area_for is not None else None
         w = self._wanted_cache.get((manifest, area))
         if w is None:
+            ids = self._area_ids.get(area) if area is not None else None
+            if area is not None and ids is None:
+                if len(self._area_ids) > 16:
+                    self._area_ids.clear()
+                ids = self._area_ids[area] = frozenset(self._cell_id(c) for c in area)
             counts: Counter[str] = Counter()
             for typ, rid, cell, c in manifest:
-                if self.wants(topic := self.topic(typ, rid)) and (
-                        area is None or cell < 0 or self._cell_from_id(cell) in area):
+                if (ids is None or cell < 0 or cell in ids) and self.wants(topic := self.topic(typ, rid)):
                     counts[topic] += c
             w = list(counts.items())
             if len(self._wanted_cache) > 64:

@@ -54,6 +54,7 @@ PR_SET_PDEATHSIG = 1
 NODE_NICE = 5  # node processes run this much nicer than the launcher
 POLL_S = 0.25  # longest blocking wait: stop flag and parent checks run at least this often
 STALL_LOG_S = 10.0  # log what a lockstep tick is still waiting for after this long
+NODE_ZENOH_RUNTIME = "(app: (worker_threads: 1), rx: (handover: app), tx: (handover: app), acc: (handover: app), net: (handover: app))"
 DATA_POLL_S = (0.0002, 0.002)  # waiting for data (no wake-up): poll, backing off within this range
 
 
@@ -433,6 +434,9 @@ def host_main(run_dir: Path, kind: str, index: int, parent_pid: int, s: Any = No
                         format="%(asctime)s.%(msecs)03d %(levelname)s %(name)s: %(message)s", datefmt="%H:%M:%S")
     cfg = json.loads((run_dir / "run.json").read_text())
 
+    # Zenoh's runtimes on one worker thread (default: 9 threads): a node has one link and a
+    # few samples a tick; fewer threads cut ~15 % of a robot's CPU. ZENOH_RUNTIME overrides.
+    os.environ.setdefault("ZENOH_RUNTIME", NODE_ZENOH_RUNTIME)
     from fleet import scenario, transport
     from fleet.runtime_messages import node_id
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import queue
 import socket
 import struct
@@ -71,12 +72,21 @@ def client_config(connect: Iterable[str]) -> zenoh.Config:
     return _config("client", connect=connect)
 
 
+def zenoh_logging() -> None:
+    """Let Zenoh's own log through to stderr at level ``FLEET_ZENOH_LOG`` (e.g. ``warn``), if
+    set: a development aid (Zenoh logs nothing unless asked)."""
+    level = os.environ.get("FLEET_ZENOH_LOG")
+    if level:
+        zenoh.init_log_from_env_or(level)
+
+
 def open_session(conf: zenoh.Config, timeout_s: float = 10.0) -> zenoh.Session:
     """``zenoh.open`` that retries while the router is not reachable yet (clients fail at once).
 
     Use it as ``with open_session(conf) as session:``: an unclosed session with callback
     subscribers keeps the interpreter from exiting.
     """
+    zenoh_logging()
     deadline = time.monotonic() + timeout_s
     while True:
         try:

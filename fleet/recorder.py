@@ -215,7 +215,11 @@ def blueprint(s: Scenario) -> Any:
 
 
 class _Radio:
-    """Replays the receiving robots' radio decisions to know which links delivered."""
+    """Replays the receiving robots' radio decisions to know which links delivered.
+
+    Its "heard" counts every other robot's state (the medium's view); a robot's own counter
+    counts only the states of its listening area (:mod:`fleet.cells`). What is in range,
+    delivered and lost is the same either way."""
 
     def __init__(self, s: Scenario, seed: int):
         r = s.radio

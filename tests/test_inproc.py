@@ -43,12 +43,17 @@ def test_radio_counters_add_up_and_loss_matches():
 
 
 def test_range_gate_uses_physical_distance():
-    """Out of range, nothing arrives: robots far apart never hear each other."""
+    """Out of range, nothing arrives: robots far apart never hear each other. Without cells
+    their states reach every receiver and the range gate drops them; with cells they never
+    reach a receiver at all."""
     s = SMALL.replace(run={"robots": 3}, arena={"init_x_m": [-300, 300], "init_y_m": [-300, 300], "init_min_separation_m": 100.0})
-    rec, _ = inproc.run(s, 0)
+    rec, _ = inproc.run(s.replace(radio={"cell_m": 0.0}), 0)
     assert metrics.pairwise(rec.truth[:, :, :2]).min() > s.radio.range_m
     r = metrics.radio_summary(rec)
     assert r["radio_delivered"] == 0 and r["radio_dropped_range"] == r["radio_heard"] > 0
+    rec_cells, _ = inproc.run(s, 0)
+    assert rec_cells.sha256() == rec.sha256()
+    assert metrics.radio_summary(rec_cells)["radio_heard"] == 0
 
 
 def test_live_impairment_injection_changes_the_run_from_that_tick():

@@ -59,9 +59,12 @@ def run(tmp_path_factory, private_home):
         for st in msgs:
             if isinstance(st, m.RadioStats):
                 checks.append(st.robot_id)
-                want = (st.heard, st.delivered, st.dropped_range, st.dropped_loss)
-                if tuple(before[st.robot_id]) != want:
-                    mismatches.append((k, st.robot_id, tuple(before[st.robot_id]), want))
+                # in range, delivered, lost: a robot's own "heard" counts only the states of its
+                # listening area (fleet.cells), the replay every other robot's
+                want = (st.heard - st.dropped_range, st.delivered, st.dropped_loss)
+                h, d, r, lost = (int(x) for x in before[st.robot_id])
+                if (h - r, d, lost) != want:
+                    mismatches.append((k, st.robot_id, (h - r, d, lost), want))
         sink.observe(k, msgs)
 
     rec, wall = inproc.run(s, s.run.seed, on_tick=on_tick)

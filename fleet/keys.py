@@ -99,3 +99,10 @@ POSES = "positioning/poses"
 CAMERAS = "positioning/cameras"
 POSITIONING_STATS = "positioning/stats"
 CAMERA_CONTROL = "control/camera"
+
+# ----------------------------------------------------------------------------- multi-host
+# The router side's launcher answers queries on RUN_INFO with the run description
+# (fleet.multihost). ``@run`` is a verbatim chunk: no wildcard (``fleet/**``, ``fleet/*/...``)
+# matches it, so it cannot clash with any ``fleet/<run>/...`` key.
+RUN_INFO = f"{ROOT}/@run"
+LAUNCHER = "launcher"  # liveliness name of the router side's launcher: fleet/<run>/alive/launcher

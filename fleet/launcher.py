@@ -82,10 +82,15 @@ class Child:
     crashed: bool = False
     exit_code: int | None = None
     gone_at: float | None = None  # its liveliness token vanished
+    remote: bool = False  # run by a connecting side on another host (no process here: popen is None)
 
     @property
     def in_barrier(self) -> bool:
         return self.kind != "recorder"
+
+    def exited(self) -> bool:
+        """Its process has exited (a remote node: its liveliness token is gone)."""
+        return self.gone_at is not None if self.popen is None else self.popen.poll() is not None
 
 
 def _log_name(name: str) -> str:
@@ -266,10 +271,13 @@ class Launcher:
             _check_recording(args)  # before anything is created
         self.run_dir = _run_dir(s, args.out)
         self.run_id = f"{(s.name or 'run').replace('/', '-')}-{secrets.token_hex(4)}"
-        for ch in "*$#?/ ":
+        for ch in "*$#?/ @":
             self.run_id = self.run_id.replace(ch, "-")
         self.endpoints = list(args.listen) or [_free_endpoint()]
-        specs = nodes.fleet_specs(s)
+        specs = nodes.fleet_specs(s)  # remote robots too: members of the barrier, started elsewhere
+        robot_ids = getattr(args, "robot_ids", None)
+        self.remote_ids = [] if robot_ids is None else sorted(set(range(s.run.robots)) - set(robot_ids))
+        self.wait_s = getattr(args, "wait_s", None)
         if not args.no_record and _recorder_available():
             specs = specs + [("recorder", 0)]
         elif not args.no_record:
@@ -278,7 +286,8 @@ class Launcher:
         for kind, index in specs:
             nid = node_id(kind, index)
             name = "recorder" if kind == "recorder" else _node_name(kind, index)
-            self.children.append(Child(kind, index, nid, name, self.run_dir / _log_name(name)))
+            self.children.append(Child(kind, index, nid, name, self.run_dir / _log_name(name),
+                                       remote=kind == "robot" and index in self.remote_ids))
         self.by_name = {c.name: c for c in self.children}
         self.by_nid = {c.nid: c for c in self.children}
         self.signals = 0
@@ -309,6 +318,7 @@ class Launcher:
             "viewer": bool(self.args.viewer), "rerun_url": self.args.rerun_url,
             "children": {c.name: c.popen.pid for c in self.children if c.popen is not None},
             "router_open": self.router_open,
+            "remote_robots": self.remote_ids,
         }
         tmp = self.run_dir / "run.json.tmp"
         tmp.write_text(json.dumps(info, indent=1) + "\n")
@@ -352,7 +362,8 @@ class Launcher:
                 for c in self.children:  # before the router opens: no fork after zenoh.open
                     if self.interrupted:
                         break
-                    spawn(c, self.run_dir, self.s, method)
+                    if not c.remote:
+                        spawn(c, self.run_dir, self.s, method)
                 try:
                     router = transport.open_session(transport.router_config(self.endpoints), timeout_s=0.0)
                 except Exception as exc:  # zenoh.ZError: e.g. the --listen address is taken
@@ -366,6 +377,9 @@ class Launcher:
                     bus.accept_requests()
                     bus.watch_liveliness()
                     self.router_open = True
+                    from fleet import multihost
+
+                    self.serving = multihost.serve(session, self)  # the run description, for connecting sides
                     self.write_run_json()
                     try:
                         if self.wait_ready():
@@ -438,10 +452,16 @@ class Launcher:
         with an error code, or its liveliness token vanished and the process hangs on.
 
         A node exits with 0 only after its final Done, which may still be queued here (or
-        overtaken by the token's disappearance): that is a finished node, not a crash."""
+        overtaken by the token's disappearance): that is a finished node, not a crash.
+        A remote node has no process here: its token gone without a final Done has crashed."""
+        from fleet.multihost import REMOTE_GONE_S
+
         out = []
         now = time.monotonic()
         for c in self.children:
+            if c.remote and not c.crashed and not c.finished and c.gone_at is not None and now - c.gone_at > REMOTE_GONE_S:
+                self.crash(c, "its liveliness token vanished; it runs on another host")
+                out.append(c)
             if c.popen is None or c.crashed or c.finished:
                 continue
             rc = c.popen.poll()
@@ -454,7 +474,15 @@ class Launcher:
         return out
 
     def wait_ready(self) -> bool:
+        from fleet import multihost
+
         deadline = time.monotonic() + 30.0 + STARTUP_S_PER_NODE * len(self.children)
+        remote_wait = multihost.REMOTE_WAIT_S if self.wait_s is None else self.wait_s
+        remote_deadline = time.monotonic() + remote_wait
+        if self.remote_ids:
+            ids = multihost.id_ranges(self.remote_ids)
+            _say(f"waiting for {len(self.remote_ids)} remote robots (ids {ids}) to connect to {', '.join(self.endpoints)} "
+                 f"(there: python launch.py --connect {self.endpoints[0]} --robot-ids {ids})")
         last_check = 0.0
         while not self.interrupted:
             self.pump(0.1)
@@ -464,7 +492,12 @@ class Launcher:
             waiting = [c for c in self.children if not c.ready and not c.crashed]
             if not waiting:
                 return True
-            if time.monotonic() > deadline:
+            if all(c.remote for c in waiting) and time.monotonic() > remote_deadline:
+                ids = multihost.id_ranges(c.index for c in waiting)
+                _say(f"error: {len(waiting)} remote robots (ids {ids}) did not connect within {remote_wait:g} s")
+                self.stalled = True
+                return False
+            if any(not c.remote for c in waiting) and time.monotonic() > deadline:
                 _say(f"error: {len(waiting)} nodes did not start in time (e.g. {waiting[0].name}; see its log)")
                 self.stalled = True
                 return False
@@ -570,7 +603,7 @@ class Launcher:
             barrier = [c for c in self.children if c.in_barrier and not c.crashed]
             if all(c.finished for c in barrier):
                 break
-            if all(c.popen.poll() is not None for c in barrier):  # all gone: collect_rest waits for
+            if all(c.exited() for c in barrier):  # all gone: collect_rest waits for
                 break  # what is still queued
             if self.interrupted and not final_sent:
                 self.bus.publish(Tick(max(k_now, 0), True, epoch, self.rate, ()))
@@ -660,7 +693,7 @@ class Launcher:
         for c in self.children:
             r = self.stats.reports.get(c.nid)
             out[c.name] = {"pid": c.popen.pid if c.popen is not None else None, "exit_code": c.exit_code,
-                           "crashed": c.crashed, **({k: v for k, v in dataclasses.asdict(r).items() if k != "node"} if r else {})}
+                           "crashed": c.crashed, "remote": c.remote, **({k: v for k, v in dataclasses.asdict(r).items() if k != "node"} if r else {})}
         (self.run_dir / "nodes.json").write_text(json.dumps(out, indent=1) + "\n")
 
     def extra(self, completed: int) -> dict[str, Any]:
@@ -702,6 +735,10 @@ class Launcher:
             "startup_s_max": max((r.startup_s for r in reps.values()), default=math.nan),
             "run_dir": str(self.run_dir),
         }
+        if self.remote_ids:  # a split run: these robots ran on other hosts
+            from fleet.multihost import id_ranges
+
+            out["remote_robots"] = id_ranges(self.remote_ids)
         if self.clock == "realtime":
             out["rate"] = self.rate  # asked for; real_time_factor says what was achieved
         return out
@@ -781,8 +818,14 @@ def _recorder_available() -> bool:
 
 def main(s: Any, args: argparse.Namespace) -> int:
     """``fleet run`` with ``--transport zenoh``: run the scenario, print the summary, return 0."""
-    if args.connect or args.robot_ids:
-        raise _usage("--connect/--robot-ids (a fleet split across hosts) are not supported yet")
+    if args.connect:  # the connecting side of a split run (fleet.cli dispatches it before here)
+        from fleet import multihost
+
+        return multihost.connect_main(args)
+    if args.robot_ids is not None:  # the router side of a split run: the other robots are remote
+        from fleet import multihost
+
+        multihost.check_ids(args.robot_ids, s.run.robots, f"scenario {s.name}")
     if args.rate is not None and not args.rate > 0:
         raise _usage(f"--rate must be > 0, got {args.rate}")
     if not logging.getLogger().handlers:

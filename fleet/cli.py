@@ -46,14 +46,23 @@ def _nonneg(text: str) -> float:
     return v
 
 
+def _positive(text: str) -> float:
+    v = _nonneg(text)
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0: '{text}'")
+    return v
+
+
 def add_run_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, help=f"built-in name or .toml path (default {DEFAULT_SCENARIO})")
+    # scenario, --clock and --rate default to None so that --connect can tell them apart from
+    # the defaults (cmd_run fills those in)
+    p.add_argument("scenario", nargs="?", help=f"built-in name or .toml path (default {DEFAULT_SCENARIO})")
     p.add_argument("--robots", type=int, help="number of robots (overrides the scenario)")
     p.add_argument("--seed", type=int, help="random seed (initial poses, plants, radio, noise)")
     p.add_argument("--duration-s", type=float, help="simulated duration")
     p.add_argument("--transport", choices=("inproc", "zenoh"), default="zenoh")
-    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
-    p.add_argument("--rate", type=float, default=1.0, help="realtime clock: sim seconds per wall second")
+    p.add_argument("--clock", choices=("lockstep", "realtime"), help="default lockstep")
+    p.add_argument("--rate", type=float, help="realtime clock: sim seconds per wall second (default 1)")
     p.add_argument("--out", type=Path, help="run directory (default runs/<scenario>-<timestamp>/)")
     p.add_argument("--summary-json", type=Path, help="write the summary here as JSON")
     g = p.add_argument_group("radio impairments (override the scenario)")
@@ -66,15 +75,20 @@ def add_run_args(p: argparse.ArgumentParser) -> None:
     r.add_argument("--no-record", action="store_true", help="do not record to Rerun")
     r.add_argument("--viewer", action="store_true", help="spawn the Rerun viewer live")
     r.add_argument("--rerun-url", help="stream to a running viewer at this URL")
-    n = p.add_argument_group("multi-host")
+    n = p.add_argument_group("multi-host (one run split across machines; see README, Multi-host)")
     n.add_argument("--listen", action="append", default=[], help="Zenoh endpoint to listen on (router side)")
-    n.add_argument("--connect", action="append", default=[], help="Zenoh endpoint of a remote router")
-    n.add_argument("--robot-ids", type=_robot_ids, help="run only these robots here, e.g. 10-19")
+    n.add_argument("--connect", action="append", default=[],
+                   help="the router side's endpoint: run --robot-ids of its run here (no scenario argument)")
+    n.add_argument("--robot-ids", type=_robot_ids,
+                   help="run only these robots here, e.g. 10-19 (router side: the others connect from other hosts)")
+    n.add_argument("--wait-s", type=_positive,
+                   help="router side: how long to wait for the remote robots (default 300); "
+                        "connecting side: for the router's answer (default 60)")
 
 
 def resolve_scenario(args: argparse.Namespace) -> sc.Scenario:
     """The scenario with the command line's overrides applied (validated again)."""
-    s = sc.load(args.scenario)
+    s = sc.load(args.scenario or DEFAULT_SCENARIO)
     run: dict[str, Any] = {}
     if args.robots is not None:
         run["robots"] = args.robots
@@ -88,7 +102,15 @@ def resolve_scenario(args: argparse.Namespace) -> sc.Scenario:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    if args.connect:  # the connecting side of a split run: the router side says what to run
+        from fleet import multihost
+
+        return multihost.connect_main(args)
+    args.clock = args.clock or "lockstep"
+    args.rate = 1.0 if args.rate is None else args.rate
     s = resolve_scenario(args)
+    if args.transport == "inproc" and (args.listen or args.robot_ids is not None):
+        raise UsageError("--transport inproc runs the whole fleet in one process: drop --listen/--robot-ids")
     if args.transport == "inproc":
         if args.clock != "lockstep":
             raise UsageError("--transport inproc runs only with --clock lockstep")

@@ -377,10 +377,10 @@ class Launcher:
                     bus.accept_requests()
                     bus.watch_liveliness()
                     self.router_open = True
+                    self.write_run_json()
                     from fleet import multihost
 
                     self.serving = multihost.serve(session, self)  # the run description, for connecting sides
-                    self.write_run_json()
                     try:
                         if self.wait_ready():
                             self.lockstep() if self.clock == "lockstep" else self.realtime()

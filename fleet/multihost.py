@@ -80,6 +80,12 @@ def id_ranges(ids: Iterable[int]) -> str:
     return ",".join(out)
 
 
+def robots_text(ids: Iterable[int]) -> str:
+    """``robot 3`` or ``robots 3-5,8``."""
+    ids = sorted(set(ids))
+    return f"robot{'s' if len(ids) != 1 else ''} {id_ranges(ids)}"
+
+
 def check_ids(ids: list[int], robots: int | None = None, what: str = "the scenario") -> list[int]:
     """``--robot-ids`` as a sorted list; refuse an empty list, repeats, ids outside the fleet."""
     if not ids:
@@ -435,7 +441,7 @@ class Remote:
                          f"itself (it waits for: {waits})")
         taken = [i for i in self.ids if f"robot/{i}" in alive]
         if taken:
-            raise _usage(f"robots {id_ranges(taken)} are already connected to run {info.run} from another host")
+            raise _usage(f"{robots_text(taken)} already connected to run {info.run} from another host")
         return info
 
     # -------------------------------------------------------------- files and children
@@ -486,7 +492,7 @@ class Remote:
             method = "exec"
         if method == "fork":
             launcher._preload()
-        _say(f"run {info.run}: robots {id_ranges(self.ids)} of {info.s.run.robots} here, router {self.endpoint}, "
+        _say(f"run {info.run}: {robots_text(self.ids)} of {info.s.run.robots} here, router {self.endpoint}, "
              f"{info.clock} clock, logs in {self.run_dir}")
         try:
             for c in self.children:  # before this process opens any Zenoh session
@@ -497,9 +503,11 @@ class Remote:
             self.supervise(info, transport)
         finally:
             if self.interrupted:  # stop them now
-                launcher.stop_children(self.children, 0.0, 0.0)
-            else:  # they have ended, or the router side is gone: give them a moment
-                launcher.stop_children(self.children, launcher.EXIT_TIMEOUT_S, launcher.EXIT_TIMEOUT_S)
+                _say(f"stopping {robots_text(self.ids)}")
+                launcher.stop_children(self.children, 0.0, 0.0, quiet=True)
+            else:  # they have ended, or the router side is gone (said so): give them a moment
+                launcher.stop_children(self.children, launcher.EXIT_TIMEOUT_S, launcher.EXIT_TIMEOUT_S,
+                                       quiet=self.router_gone)
 
     def supervise(self, info: RunInfo, transport: Any) -> None:
         """Until every robot process has exited, a signal came, or the launcher is gone."""
@@ -551,13 +559,13 @@ class Remote:
                             _say(f"{c.name} died (exit code {rc}); see {c.log_path}")
                 if not all_up and all(c.ready for c in self.children):
                     all_up = True
-                    _say(f"robots {id_ranges(self.ids)} are connected; the router side runs the clock")
+                    _say(f"{robots_text(self.ids)} connected; the router side runs the clock")
                 if all(c.popen is None or c.popen.poll() is not None for c in self.children):
                     return
                 if not seen_launcher and time.monotonic() - t_open > LAUNCHER_SEEN_S:
                     self.router_gone = True
                 if self.router_gone:
-                    _say(f"the router side's launcher at {self.endpoint} is gone; stopping robots {id_ranges(self.ids)}")
+                    _say(f"the router side's launcher at {self.endpoint} is gone; stopping {robots_text(self.ids)}")
                     return
 
     # -------------------------------------------------------------- the end
@@ -584,7 +592,7 @@ class Remote:
             "interrupted": self.interrupted, "router_gone_early": early,
             "wall_s": time.monotonic() - self.t0, "run_dir": str(self.run_dir),
         }
-        print(f"run {info.run}, connecting side: robots {id_ranges(self.ids)} of {info.s.run.robots}, router {self.endpoint}")
+        print(f"run {info.run}, connecting side: {robots_text(self.ids)} of {info.s.run.robots}, router {self.endpoint}")
         print("\n".join(rows))
         print(f"  crashed: {', '.join(crashed) or 'none'}")
         print("  the fleet's summary (trajectory_sha256, metrics) is printed on the router side")

@@ -110,17 +110,21 @@ def _gone(pids: dict[str, int], timeout_s: float = 10.0) -> list[str]:
 
 
 def _wait_tick(info: dict[str, Any], k: int, timeout_s: float = 120.0) -> int:
-    """Listen to the run's clock until a tick >= k (or the start message) goes by."""
+    """Listen to the run until a tick >= k (or the start message) goes by. A robot's truth of
+    tick >= k counts too: the realtime clock's one start message may go by before this
+    client has subscribed."""
     from fleet.runtime_messages import Tick
 
     with tr.open_session(tr.client_config([info["endpoint"]])) as session:
         bus = tr.Bus(session, info["run"])
         bus.subscribe(keys.CLOCK_TICK)
+        bus.subscribe(keys.ROBOT_TRUTH)
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             for item in bus.poll(0.1):
-                if isinstance(item.msg, Tick) and (item.msg.tick >= k or item.msg.epoch_s > 0):
-                    return item.msg.tick
+                msg = item.msg
+                if isinstance(msg, Tick) and (msg.tick >= k or msg.epoch_s > 0) or isinstance(msg, m.Truth) and msg.tick >= k:
+                    return msg.tick
     raise AssertionError(f"tick {k} never came")
 
 
@@ -308,7 +312,7 @@ def test_fleet_impair_reaches_a_live_run(tmp_path):
 @pytest.mark.parametrize("argv, words", [
     (["impair"], "nothing to change"),
     (["impair", "--loss", "1.5"], "--loss"),
-    (["run", "--connect", "tcp/127.0.0.1:7447"], "not supported"),
+    (["run", "--connect", "tcp/127.0.0.1:7447"], "--connect needs --robot-ids"),
     (["run", "--rate", "0", "--clock", "realtime"], "--rate"),
 ])
 def test_bad_input_is_one_line_and_exit_2(tmp_path, argv, words):

@@ -11,6 +11,10 @@ One launcher process is the fabric and the conductor of a run:
   it opens any Zenoh session, with every module imported and the scenario validated, so a
   node is up in a fraction of a second and shares those pages; ``FLEET_SPAWN=exec`` starts
   fresh ``python -m fleet.process`` interpreters instead (~2 s of CPU each, mostly imports);
+* with ``--robot-ids`` it starts only those robots: the others are *remote*, run by a
+  connecting side on another host (:mod:`fleet.multihost`), members of the barrier that it
+  waits for (liveliness) and supervises by liveliness alone; it answers the connecting
+  sides' queries for the run description;
 * it runs the **clock** (:mod:`fleet.clock`): the lockstep barrier, or the realtime epoch;
 * it **supervises**: a node whose liveliness token vanishes or whose process exits before
   the end is dropped from the barrier and reported; the others carry on;

@@ -27,6 +27,7 @@ for ticks ``k`` and ``k + 1`` (declared before its ``Done(k)``, hence before any
 in tick ``k + 1``) and waits only for the manifest's states from cells of the area of their
 tick; a state from another cell that slips through while subscriptions change is discarded,
 so what the node hears is what :mod:`fleet.inproc` delivers.
+
 ``FLEET_PROFILE=DIR`` writes a CPU-time profile of every node to ``DIR/<node>.prof``.
 """
 

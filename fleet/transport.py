@@ -8,7 +8,7 @@ Multicast scouting and gossip are off; only explicit endpoints are used.
 :class:`Bus` is what a process sees of it. Nodes speak in topics; :mod:`fleet.keys` maps a
 topic to its key expression, with the sender's cell for a spatial message (:mod:`fleet.cells`:
 a robot subscribes only to the cells of its listening area, and changes them as it moves,
-:meth:`Bus.subscribe_cell`). Every data sample carries an
+:meth:`Bus.set_cells`). Every data sample carries an
 8-byte *stamp* attachment, the tick it was published in, so a receiver can sort samples by
 tick whatever order they arrive in. Data subscribers use FIFO channels that Zenoh fills
 without the GIL; the node's own loop drains them in :meth:`Bus.poll`, where decoding and
@@ -168,7 +168,7 @@ class Bus:
         self._fifos: list[Any] = []  # data subscribers with FIFO channels, drained by poll()
         self._spill: list[Any] = []  # what undeclared cell subscribers held, for the next poll
         self._keys: dict[str, tuple[str, cells.Cell | None]] = {}  # key expression -> (topic, cell)
-        self._pubs: dict[str, zenoh.Publisher] = {}
+        self._pubs: dict[tuple[str, cells.Cell | None], zenoh.Publisher] = {}
         self._types: dict[str, type | None] = {}
         self.malformed = 0
         self.malformed_reasons: Counter[str] = Counter()

@@ -201,6 +201,9 @@ def test_sigint_stops_everything_and_still_summarises(tmp_path):
         info = run.info()
         pids = run.child_pids()
         _wait_tick(info, 30)
+        # a node runs Zenoh on one worker thread (process.NODE_ZENOH_RUNTIME): 5 threads, not 9
+        if "ZENOH_RUNTIME" not in os.environ:  # a user's own setting wins
+            assert len(os.listdir(f"/proc/{pids['robot/0']}/task")) <= 6
         run.proc.send_signal(signal.SIGINT)
         assert run.wait(60) == 0, run.err()
         summ = run.summary()

@@ -18,46 +18,22 @@ from typing import Any, Iterator
 
 import pytest
 
-from fleet import cli, inproc, keys, multihost
+from fleet import cli, keys, multihost
 from fleet import scenario as sc
 from fleet import transport as tr
 
 pytestmark = pytest.mark.slow
 
-ROOT = Path(__file__).resolve().parents[1]
-LAUNCH = [sys.executable, str(ROOT / "launch.py")]
+from procs import LAUNCH, TICK_S, LauncherProcess, inproc_sha as _inproc_sha, running as _running
+from procs import still_running as _alive
+
 ADDR_A, ADDR_B = "10.201.0.1", "10.201.0.2"  # the veth pair's /30, inside the test's namespaces only
-TICK_S = sc.load("ch4-flock-30").run.tick_s
 
 
 # ----------------------------------------------------------------------------- helpers
 
 
-def _running(pid: int) -> bool:
-    """True if the process exists and is not a zombie."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
-
-
-def _alive(pids: list[int], timeout_s: float = 0.0) -> list[int]:
-    deadline = time.monotonic() + timeout_s
-    while True:
-        alive = [p for p in pids if _running(p)]
-        if not alive or time.monotonic() >= deadline:
-            return alive
-        time.sleep(0.05)
-
-
-def _inproc_sha(robots: int, duration_s: float) -> str:
-    s = sc.load("ch4-flock-30").replace(run={"robots": robots, "duration_s": duration_s})
-    rec, _ = inproc.run(s, s.run.seed)
-    return rec.sha256()
-
-
-class Side:
+class Side(LauncherProcess):
     """One launcher process (either side), optionally inside a network namespace; its run
     directory is ``tmp/<name>``, stdout and stderr go to files beside it."""
 
@@ -84,15 +60,6 @@ class Side:
             assert self.proc.poll() is None, f"exited early: {self.err()}"
             time.sleep(0.05)
         raise AssertionError("run.json never said the side is up")
-
-    def wait(self, timeout_s: float = 240.0) -> int:
-        return self.proc.wait(timeout=timeout_s)
-
-    def err(self) -> str:
-        return self.err_path.read_text()
-
-    def out(self) -> str:
-        return self.out_path.read_text()
 
     def summary(self) -> dict[str, Any]:
         return json.loads((self.dir / "summary.json").read_text())

@@ -15,20 +15,18 @@ from typing import Any, Iterator
 
 import pytest
 
-from fleet import inproc, keys
+from fleet import keys
 from fleet import messages as m
 from fleet import scenario as sc
 from fleet import transport as tr
 
 pytestmark = pytest.mark.slow
 
-ROOT = Path(__file__).resolve().parents[1]
-TICK_S = sc.load("ch4-flock-30").run.tick_s
-LAUNCH = [sys.executable, str(ROOT / "launch.py")]
+from procs import LAUNCH, TICK_S, LauncherProcess, inproc_sha as _inproc_sha, running as _running
 FLEET = [sys.executable, "-c", "import sys; from fleet.cli import main; sys.exit(main(sys.argv[1:]))"]
 
 
-class Launched:
+class Launched(LauncherProcess):
     """A launcher subprocess writing into ``tmp/run``; stdout and stderr go to files."""
 
     def __init__(self, tmp: Path, args: list[str], env: dict[str, str] | None = None):
@@ -60,15 +58,6 @@ class Launched:
             self.info()
         return self._pids
 
-    def wait(self, timeout_s: float = 240.0) -> int:
-        return self.proc.wait(timeout=timeout_s)
-
-    def err(self) -> str:
-        return self.err_path.read_text()
-
-    def out(self) -> str:
-        return self.out_path.read_text()
-
     def summary(self) -> dict[str, Any]:
         return json.loads(self.summary_path.read_text())
 
@@ -88,15 +77,6 @@ def launched(tmp: Path, *args: str, env: dict[str, str] | None = None) -> Iterat
         yield run
     finally:
         run.cleanup()
-
-
-def _running(pid: int) -> bool:
-    """True if the process exists and is not a zombie (a zombie is dead, only not reaped yet)."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
 
 
 def _gone(pids: dict[str, int], timeout_s: float = 10.0) -> list[str]:
@@ -126,12 +106,6 @@ def _wait_tick(info: dict[str, Any], k: int, timeout_s: float = 120.0) -> int:
                 if isinstance(msg, Tick) and (msg.tick >= k or msg.epoch_s > 0) or isinstance(msg, m.Truth) and msg.tick >= k:
                     return msg.tick
     raise AssertionError(f"tick {k} never came")
-
-
-def _inproc_sha(robots: int, duration_s: float, inject: dict[int, list[m.Message]] | None = None, **radio: float) -> str:
-    s = sc.load("ch4-flock-30").replace(run={"robots": robots, "duration_s": duration_s}, **({"radio": radio} if radio else {}))
-    rec, _ = inproc.run(s, s.run.seed, inject=inject)
-    return rec.sha256()
 
 
 # ----------------------------------------------------------------------------- lockstep == in-process

@@ -1,0 +1,61 @@
+"""Shared by the tests that run launchers as processes: PID checks and in-process references."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Iterable
+
+from fleet import inproc
+from fleet import messages as m
+from fleet import scenario as sc
+
+ROOT = Path(__file__).resolve().parents[1]
+LAUNCH = [sys.executable, str(ROOT / "launch.py")]
+TICK_S = sc.load("ch4-flock-30").run.tick_s
+
+
+def running(pid: int) -> bool:
+    """True if the process exists and is not a zombie (a zombie is dead, only not reaped yet)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def still_running(pids: Iterable[int], timeout_s: float = 0.0) -> list[int]:
+    """The PIDs still running after ``timeout_s``."""
+    pids = list(pids)
+    deadline = time.monotonic() + timeout_s
+    while True:
+        alive = [p for p in pids if running(p)]
+        if not alive or time.monotonic() >= deadline:
+            return alive
+        time.sleep(0.05)
+
+
+def inproc_sha(robots: int, duration_s: float, inject: dict[int, list[m.Message]] | None = None, **radio: float) -> str:
+    """``trajectory_sha256`` of the in-process run of ch4-flock-30 with these changes."""
+    s = sc.load("ch4-flock-30").replace(run={"robots": robots, "duration_s": duration_s}, **({"radio": radio} if radio else {}))
+    rec, _ = inproc.run(s, s.run.seed, inject=inject)
+    return rec.sha256()
+
+
+class LauncherProcess:
+    """A ``launch.py`` subprocess with stdout and stderr in files."""
+
+    proc: subprocess.Popen[bytes]
+    out_path: Path
+    err_path: Path
+
+    def wait(self, timeout_s: float = 240.0) -> int:
+        return self.proc.wait(timeout=timeout_s)
+
+    def err(self) -> str:
+        return self.err_path.read_text()
+
+    def out(self) -> str:
+        return self.out_path.read_text()

@@ -241,17 +241,15 @@ class Progress:
 # ----------------------------------------------------------------------------- the run
 
 
-def _run_dir(s: Any, out: Path | None) -> Path:
-    if out is not None:
-        path = out
-    else:
-        base = Path("runs") / f"{s.name or 'run'}-{time.strftime('%Y%m%d-%H%M%S')}"
-        path, n = base, 1
-        while path.exists():
-            n += 1
-            path = base.with_name(f"{base.name}-{n}")
-    path.mkdir(parents=True, exist_ok=True)
-    return path.resolve()
+def _run_dir(s: Any, out: Path | None, suffix: str = "") -> Path:
+    """The run directory (:func:`fleet.report.new_run_dir`), absolute; a one-line error if it
+    cannot be created."""
+    from fleet.report import new_run_dir
+
+    try:
+        return new_run_dir(s, out, suffix).resolve()
+    except OSError as exc:
+        raise _usage(f"cannot create the run directory {exc.filename or out}: {exc.strerror}") from None
 
 
 @dataclass
@@ -825,10 +823,6 @@ def _recorder_available() -> bool:
 
 def main(s: Any, args: argparse.Namespace) -> int:
     """``fleet run`` with ``--transport zenoh``: run the scenario, print the summary, return 0."""
-    if args.connect:  # the connecting side of a split run (fleet.cli dispatches it before here)
-        from fleet import multihost
-
-        return multihost.connect_main(args)
     if args.robot_ids is not None:  # the router side of a split run: the other robots are remote
         from fleet import multihost
 

@@ -37,7 +37,6 @@ import signal
 import sys
 import time
 from collections import Counter
-from pathlib import Path
 from typing import Any, Callable, Iterable
 
 log = logging.getLogger("fleet.multihost")
@@ -396,7 +395,7 @@ class Remote:
 
     def __init__(self, args: argparse.Namespace, endpoint: str):
         self.args, self.endpoint = args, endpoint
-        self.ids = check_ids(args.robot_ids)
+        self.ids = sorted(args.robot_ids)  # checked by check_connect_args
         self.wait_s = args.wait_s if args.wait_s is not None else CONNECT_WAIT_S
         self.signals = 0
         self.interrupted = False
@@ -447,19 +446,10 @@ class Remote:
     # -------------------------------------------------------------- files and children
 
     def setup(self, info: RunInfo) -> None:
-        from fleet.launcher import Child, _log_name
+        from fleet.launcher import Child, _log_name, _run_dir
         from fleet.runtime_messages import node_id, node_name
 
-        if self.args.out is not None:
-            self.run_dir = Path(self.args.out)
-        else:
-            base = Path("runs") / f"{info.s.name or 'run'}-{time.strftime('%Y%m%d-%H%M%S')}-remote"
-            self.run_dir, n = base, 1
-            while self.run_dir.exists():
-                n += 1
-                self.run_dir = base.with_name(f"{base.name}-{n}")
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        self.run_dir = self.run_dir.resolve()
+        self.run_dir = _run_dir(info.s, self.args.out, "-remote")
         (self.run_dir / "scenario.json").write_text(json.dumps(info.scenario, indent=1) + "\n")
         for i in self.ids:
             nid = node_id("robot", i)

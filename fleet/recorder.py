@@ -736,18 +736,13 @@ def record_inproc(s: Scenario, seed: int, sink: RerunSink | None) -> tuple[Any, 
 
 
 def make_run_dir(s: Scenario, out: Path | None) -> Path:
-    """``out`` or ``runs/<scenario>-<timestamp>/`` (created)."""
-    if out is None:
-        base = Path("runs") / f"{s.name or 'run'}-{time.strftime('%Y%m%d-%H%M%S')}"
-        out, i = base, 1
-        while out.exists():
-            i += 1
-            out = base.with_name(f"{base.name}-{i}")
+    """``out`` or ``runs/<scenario>-<timestamp>/`` (created; :func:`fleet.report.new_run_dir`)."""
+    from fleet.report import new_run_dir
+
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        return new_run_dir(s, out)
     except OSError as exc:
-        raise RecorderError(f"cannot create the run directory {out}: {exc.strerror}") from None
-    return out
+        raise RecorderError(f"cannot create the run directory {exc.filename or out}: {exc.strerror}") from None
 
 
 def sink_for_run(s: Scenario, seed: int, run_dir: Path, *, record: bool = True, viewer: bool = False,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +42,19 @@ def _fmt(v: Any) -> str:
 def table(summ: dict[str, Any]) -> str:
     width = max(len(k) for k in summ)
     return "\n".join(f"  {k:<{width}}  {_fmt(v)}" for k, v in summ.items())
+
+
+def new_run_dir(s: Any, out: Path | None, suffix: str = "") -> Path:
+    """``out``, or ``runs/<scenario>-<timestamp><suffix>/`` (``-2``, ``-3``, ... if that is
+    taken), created; ``OSError`` if it cannot be."""
+    if out is None:
+        base = Path("runs") / f"{s.name or 'run'}-{time.strftime('%Y%m%d-%H%M%S')}{suffix}"
+        out, n = base, 1
+        while out.exists():
+            n += 1
+            out = base.with_name(f"{base.name}-{n}")
+    out.mkdir(parents=True, exist_ok=True)
+    return out
 
 
 def write_json(summ: dict[str, Any], path: str | Path) -> None:

@@ -9,6 +9,7 @@ from functools import cache
 import numpy as np
 import pytest
 
+from acceptance import assert_flocks_safely
 from fleet import inproc, scenario
 
 SEEDS = range(5)
@@ -37,12 +38,7 @@ def _run(name: str, seed: int, variant: bool = False):
 def test_c_l1_cascade_flocks_without_collisions(seed):
     """Claim (c), Figs 4.6-4.7: 30 robots, slow dynamics and disturbances."""
     s, mt = _run("ch4-flock-30", seed)
-    assert mt["collisions_robot_robot"] == 0 and mt["collisions_robot_target"] == 0
-    assert mt["min_simulator_distance_m"] >= s.flocking.r_c_m
-    assert mt["final_components"] == 1
-    assert mt["final_speed_mismatch_mps"] < 0.05 * s.target.speed_mps
-    assert mt["max_tracking_error_m"] < s.design.d_e_m
-    assert s.flocking.r_i_m <= s.radio.range_m - 2 * s.design.d_e_m
+    assert_flocks_safely(s, mt)
     # velocities aligned with the target's (Fig 4.7, third panel)
     assert mt["final_heading_mismatch_rad"] < 0.05
 

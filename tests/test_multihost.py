@@ -22,10 +22,10 @@ from fleet import cli, keys, multihost
 from fleet import scenario as sc
 from fleet import transport as tr
 
-pytestmark = pytest.mark.slow
-
 from procs import LAUNCH, TICK_S, LauncherProcess, inproc_sha as _inproc_sha, running as _running
 from procs import still_running as _alive
+
+pytestmark = pytest.mark.slow
 
 ADDR_A, ADDR_B = "10.201.0.1", "10.201.0.2"  # the veth pair's /30, inside the test's namespaces only
 

@@ -20,9 +20,11 @@ from fleet import messages as m
 from fleet import scenario as sc
 from fleet import transport as tr
 
+from acceptance import assert_flocks_safely
+from procs import LAUNCH, TICK_S, LauncherProcess, inproc_sha as _inproc_sha, running as _running
+
 pytestmark = pytest.mark.slow
 
-from procs import LAUNCH, TICK_S, LauncherProcess, inproc_sha as _inproc_sha, running as _running
 FLEET = [sys.executable, "-c", "import sys; from fleet.cli import main; sys.exit(main(sys.argv[1:]))"]
 
 
@@ -136,12 +138,7 @@ def test_thirty_robot_processes_complete_ch4_flock_30_and_meet_its_acceptance(tm
         summ = run.summary()
     s = sc.load("ch4-flock-30")
     assert summ["processes"] == 32 and summ["ticks_completed"] == s.ticks and summ["robots_crashed"] == 0
-    assert summ["collisions_robot_robot"] == 0 and summ["collisions_robot_target"] == 0
-    assert summ["min_simulator_distance_m"] >= s.flocking.r_c_m
-    assert summ["final_components"] == 1
-    assert summ["final_speed_mismatch_mps"] < 0.05 * s.target.speed_mps
-    assert summ["max_tracking_error_m"] < s.design.d_e_m
-    assert s.flocking.r_i_m <= s.radio.range_m - 2 * s.design.d_e_m
+    assert_flocks_safely(s, summ)
 
 
 def test_live_impair_applies_at_its_tick_like_inproc_inject(tmp_path):
@@ -291,6 +288,7 @@ def test_fleet_impair_reaches_a_live_run(tmp_path):
     (["impair", "--loss", "1.5"], "--loss"),
     (["run", "--connect", "tcp/127.0.0.1:7447"], "--connect needs --robot-ids"),
     (["run", "--rate", "0", "--clock", "realtime"], "--rate"),
+    (["run", "--no-record", "--out", "/proc/no-such-dir/run"], "cannot create the run directory"),
 ])
 def test_bad_input_is_one_line_and_exit_2(tmp_path, argv, words):
     r = subprocess.run(FLEET + argv, cwd=tmp_path, capture_output=True, text=True, timeout=120)

@@ -162,6 +162,20 @@ def spawn(child: Child, run_dir: Path, s: Any, method: str) -> None:
     child.popen = Forked(pid)  # type: ignore[assignment]
 
 
+def kill_now(children: list[Child]) -> None:
+    """SIGKILL every child still running (a second Ctrl-C)."""
+    for c in children:
+        if c.popen is not None and c.popen.poll() is None:
+            c.popen.kill()
+
+
+def write_run_json(run_dir: Path, info: dict[str, Any]) -> None:
+    """``run_dir/run.json``, replaced atomically (tools read it while the run goes on)."""
+    tmp = run_dir / "run.json.tmp"
+    tmp.write_text(json.dumps(info, indent=1) + "\n")
+    tmp.replace(run_dir / "run.json")
+
+
 def stop_children(children: list[Child], timeout_s: float, recorder_timeout_s: float, quiet: bool = False) -> None:
     """Wait for the children to exit, then SIGTERM, then SIGKILL; reap every one."""
     def wait_all(deadline_of: Any) -> None:
@@ -322,9 +336,7 @@ class Launcher:
             "router_open": self.router_open,
             "remote_robots": self.remote_ids,
         }
-        tmp = self.run_dir / "run.json.tmp"
-        tmp.write_text(json.dumps(info, indent=1) + "\n")
-        tmp.replace(self.run_dir / "run.json")
+        write_run_json(self.run_dir, info)
 
     # -------------------------------------------------------------- signals
 
@@ -332,9 +344,7 @@ class Launcher:
         self.signals += 1
         self.interrupted = True
         if self.signals >= 2:  # impatient: kill the children now, still summarise
-            for c in self.children:
-                if c.popen is not None and c.popen.poll() is None:
-                    c.popen.kill()
+            kill_now(self.children)
 
     # -------------------------------------------------------------- main
 

@@ -408,9 +408,9 @@ class Remote:
         self.signals += 1
         self.interrupted = True
         if self.signals >= 2:
-            for c in self.children:
-                if c.popen is not None and c.popen.poll() is None:
-                    c.popen.kill()
+            from fleet.launcher import kill_now
+
+            kill_now(self.children)
 
     def execute(self) -> int:
         old = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
@@ -468,9 +468,9 @@ class Remote:
             "router_open": router_open, "connecting_side": True, "robot_ids": self.ids,
             "router_robot_ids": list(info.router_ids),
         }
-        tmp = self.run_dir / "run.json.tmp"
-        tmp.write_text(json.dumps(d, indent=1) + "\n")
-        tmp.replace(self.run_dir / "run.json")
+        from fleet.launcher import write_run_json
+
+        write_run_json(self.run_dir, d)
 
     def run(self, info: RunInfo) -> None:
         from fleet import launcher, transport

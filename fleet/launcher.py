@@ -44,6 +44,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
+from fleet.cli import UsageError
+
 log = logging.getLogger("fleet.launcher")
 
 STARTUP_S_PER_NODE = 3.0  # allowed start-up time per node (Python + numpy + scipy imports)
@@ -62,12 +64,6 @@ def _say(text: str) -> None:
         print(text, file=sys.stderr, flush=True)
     except (OSError, ValueError):
         pass
-
-
-def _usage(msg: str) -> Exception:
-    from fleet.cli import UsageError
-
-    return UsageError(msg)
 
 
 # ----------------------------------------------------------------------------- children
@@ -263,7 +259,7 @@ def _run_dir(s: Any, out: Path | None, suffix: str = "") -> Path:
     try:
         return new_run_dir(s, out, suffix).resolve()
     except OSError as exc:
-        raise _usage(f"cannot create the run directory {exc.filename or out}: {exc.strerror}") from None
+        raise UsageError(f"cannot create the run directory {exc.filename or out}: {exc.strerror}") from None
 
 
 @dataclass
@@ -362,7 +358,7 @@ class Launcher:
               f"{self.clock} clock, logs in {self.run_dir}")
         method = os.environ.get("FLEET_SPAWN", "fork")
         if method not in ("fork", "exec"):
-            raise _usage(f"FLEET_SPAWN must be 'fork' or 'exec', got '{method}'")
+            raise UsageError(f"FLEET_SPAWN must be 'fork' or 'exec', got '{method}'")
         if method == "fork" and _zenoh_threads():  # a session is open here: a fork would hang
             _say("warning: a Zenoh session is open in this process; starting the nodes with exec")
             method = "exec"
@@ -380,7 +376,7 @@ class Launcher:
                     router = transport.open_session(transport.router_config(self.endpoints), timeout_s=0.0)
                 except Exception as exc:  # zenoh.ZError: e.g. the --listen address is taken
                     reason = re.sub(r" at /\S+", "", str(exc).splitlines()[0]).rstrip(".] ")
-                    raise _usage(f"cannot open the Zenoh router on {', '.join(self.endpoints)}: {reason}") from None
+                    raise UsageError(f"cannot open the Zenoh router on {', '.join(self.endpoints)}: {reason}") from None
                 with router as session:
                     self.bus = bus = transport.Bus(session, self.run_id, self.s.radio.cell_m)
                     bus.subscribe(keys.CLOCK_DONE_ALL, wake=True)
@@ -819,7 +815,7 @@ def _check_recording(args: argparse.Namespace) -> None:
         if getattr(args, "rerun_url", None):
             recorder.check_url(args.rerun_url)
     except (recorder.RecorderError, AttributeError) as exc:
-        raise _usage(str(exc)) from None
+        raise UsageError(str(exc)) from None
 
 
 def _recorder_available() -> bool:
@@ -838,7 +834,7 @@ def main(s: Any, args: argparse.Namespace) -> int:
 
         multihost.check_ids(args.robot_ids, s.run.robots, f"scenario {s.name}")
     if args.rate is not None and not args.rate > 0:
-        raise _usage(f"--rate must be > 0, got {args.rate}")
+        raise UsageError(f"--rate must be > 0, got {args.rate}")
     if not logging.getLogger().handlers:
         logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     return Launcher(s, args).execute()
@@ -867,7 +863,7 @@ def find_run(args: argparse.Namespace) -> tuple[str, str]:
             continue
         return args.connect or info["endpoint"], args.run or info["run"]
     where = args.run_dir or "runs/"
-    raise _usage(f"no running fleet found in {where} (give --run-dir DIR, or --connect ENDPOINT and --run ID)")
+    raise UsageError(f"no running fleet found in {where} (give --run-dir DIR, or --connect ENDPOINT and --run ID)")
 
 
 
@@ -892,13 +888,13 @@ def cmd_impair(args: argparse.Namespace) -> int:
 
     vals = {k: getattr(args, k) for k in ("loss", "burst_len", "latency_ms", "jitter_ms", "range_m")}
     if all(v is None for v in vals.values()):
-        raise _usage("fleet impair: nothing to change (give --loss, --burst-len, --latency-ms, --jitter-ms or --range-m)")
+        raise UsageError("fleet impair: nothing to change (give --loss, --burst-len, --latency-ms, --jitter-ms or --range-m)")
     msg = m.Impair(**{k: (-1.0 if v is None else v) for k, v in vals.items()})
     endpoint, run = find_run(args)
     try:
         transport.send_control(msg, connect=endpoint, run=run, at_s=args.at_s)
     except Exception as exc:  # zenoh.ZError: the router is gone
-        raise _usage(f"fleet impair: cannot reach {endpoint}: {exc}") from None
+        raise UsageError(f"fleet impair: cannot reach {endpoint}: {exc}") from None
     when = "at the next tick" if args.at_s is None else f"at t = {args.at_s:g} s"
     print(f"sent to run {run} ({endpoint}), applied {when}: " +
           ", ".join(f"{k}={v:g}" for k, v in vals.items() if v is not None))

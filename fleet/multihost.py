@@ -39,6 +39,9 @@ import time
 from collections import Counter
 from typing import Any, Callable, Iterable
 
+from fleet.cli import UsageError
+from fleet.launcher import _say
+
 log = logging.getLogger("fleet.multihost")
 
 KIND = "fleet-run-description"
@@ -50,19 +53,6 @@ LAUNCHER_SEEN_S = 15.0  # connecting side: the router side's launcher token must
 QUERY_S = 2.0  # one query's timeout
 _RUN_ID = re.compile(r"[A-Za-z0-9_.\-]+")
 _ENDPOINT = re.compile(r"[a-z][a-z0-9-]*/\S+:\d{1,5}([?#]\S*)?")
-
-
-def _usage(msg: str) -> Exception:
-    from fleet.cli import UsageError
-
-    return UsageError(msg)
-
-
-def _say(text: str) -> None:
-    try:
-        print(text, file=sys.stderr, flush=True)
-    except (OSError, ValueError):
-        pass
 
 
 def id_ranges(ids: Iterable[int]) -> str:
@@ -88,14 +78,14 @@ def robots_text(ids: Iterable[int]) -> str:
 def check_ids(ids: list[int], robots: int | None = None, what: str = "the scenario") -> list[int]:
     """``--robot-ids`` as a sorted list; refuse an empty list, repeats, ids outside the fleet."""
     if not ids:
-        raise _usage("--robot-ids selects no robot")
+        raise UsageError("--robot-ids selects no robot")
     twice = sorted(i for i, n in Counter(ids).items() if n > 1)
     if twice:
-        raise _usage(f"--robot-ids names robot {id_ranges(twice)} more than once")
+        raise UsageError(f"--robot-ids names robot {id_ranges(twice)} more than once")
     if robots is not None:
         outside = [i for i in ids if not 0 <= i < robots]
         if outside:
-            raise _usage(f"--robot-ids {id_ranges(outside)}: {what} has robots 0-{robots - 1}")
+            raise UsageError(f"--robot-ids {id_ranges(outside)}: {what} has robots 0-{robots - 1}")
     return sorted(ids)
 
 
@@ -173,7 +163,7 @@ def parse(payload: bytes, where: str) -> RunInfo:
     from fleet import scenario as sc
 
     def bad(why: str) -> Exception:
-        return _usage(f"{where} sent a malformed run description ({why})")
+        return UsageError(f"{where} sent a malformed run description ({why})")
 
     try:
         d = json.loads(payload)
@@ -182,12 +172,12 @@ def parse(payload: bytes, where: str) -> RunInfo:
     if not isinstance(d, dict) or d.get("kind") != KIND:
         raise bad("not a fleet run description")
     if d.get("format") != FORMAT:
-        raise _usage(f"{where} speaks run description format {d.get('format')!r}, this side {FORMAT}: "
+        raise UsageError(f"{where} speaks run description format {d.get('format')!r}, this side {FORMAT}: "
                      "install the same fleet version on both sides")
     mine = versions()
     theirs = {k: d.get(k) for k in mine}
     if theirs != mine:
-        raise _usage(f"version mismatch: the router side runs fleet {theirs['fleet']} (message codec "
+        raise UsageError(f"version mismatch: the router side runs fleet {theirs['fleet']} (message codec "
                      f"{theirs['codec']}/{theirs['codec_sha']}), this side fleet {mine['fleet']} "
                      f"({mine['codec']}/{mine['codec_sha']}): install the same version on both sides")
 
@@ -346,7 +336,7 @@ def fetch(endpoint: str, timeout_s: float, stopped: Callable[[], bool] = lambda:
     if res is None:
         return None
     if "error" in res:
-        raise _usage(res["error"])
+        raise UsageError(res["error"])
     return base64.b64decode(res["payload"]), list(res.get("alive", []))
 
 
@@ -361,23 +351,23 @@ _FROM_ROUTER = (("robots", "--robots"), ("seed", "--seed"), ("duration_s", "--du
 def check_connect_args(args: argparse.Namespace) -> str:
     """The endpoint of ``--connect``; a one-line usage error for what does not go with it."""
     if args.listen:
-        raise _usage("--listen and --connect exclude each other (one side runs the router, the other connects to it)")
+        raise UsageError("--listen and --connect exclude each other (one side runs the router, the other connects to it)")
     if len(args.connect) > 1:
-        raise _usage("give one --connect endpoint (the router side's)")
+        raise UsageError("give one --connect endpoint (the router side's)")
     endpoint = args.connect[0]
     if not _ENDPOINT.fullmatch(endpoint):
-        raise _usage(f"--connect wants a Zenoh endpoint like tcp/192.168.1.10:7447, got '{endpoint}'")
+        raise UsageError(f"--connect wants a Zenoh endpoint like tcp/192.168.1.10:7447, got '{endpoint}'")
     if args.robot_ids is None:
-        raise _usage("--connect needs --robot-ids (the robots this side runs, e.g. 10-19)")
+        raise UsageError("--connect needs --robot-ids (the robots this side runs, e.g. 10-19)")
     if args.transport == "inproc":
-        raise _usage("--transport inproc runs the whole fleet in one process; it cannot --connect")
+        raise UsageError("--transport inproc runs the whole fleet in one process; it cannot --connect")
     if args.scenario is not None:
-        raise _usage(f"--connect takes the scenario from the router side: drop '{args.scenario}'")
+        raise UsageError(f"--connect takes the scenario from the router side: drop '{args.scenario}'")
     given = [flag for name, flag in _FROM_ROUTER if getattr(args, name, None) is not None]
     if given:
-        raise _usage(f"--connect takes the scenario, seed, clock and radio from the router side: drop {', '.join(given)}")
+        raise UsageError(f"--connect takes the scenario, seed, clock and radio from the router side: drop {', '.join(given)}")
     if args.viewer or args.rerun_url:
-        raise _usage("the router side makes the recording: drop --viewer/--rerun-url on the connecting side")
+        raise UsageError("the router side makes the recording: drop --viewer/--rerun-url on the connecting side")
     check_ids(args.robot_ids)
     return endpoint
 
@@ -431,16 +421,16 @@ class Remote:
     def check(self, payload: bytes, alive: list[str]) -> RunInfo:
         info = parse(payload, self.endpoint)
         if info.started:
-            raise _usage(f"run {info.run} at {self.endpoint} has already started; remote robots must connect before its first tick")
+            raise UsageError(f"run {info.run} at {self.endpoint} has already started; remote robots must connect before its first tick")
         check_ids(self.ids, info.s.run.robots, f"run {info.run}")
         theirs = [i for i in self.ids if i in info.router_ids]
         if theirs:
             waits = id_ranges(info.remote_ids) or "none"
-            raise _usage(f"--robot-ids {id_ranges(theirs)}: the router side of run {info.run} runs these robots "
+            raise UsageError(f"--robot-ids {id_ranges(theirs)}: the router side of run {info.run} runs these robots "
                          f"itself (it waits for: {waits})")
         taken = [i for i in self.ids if f"robot/{i}" in alive]
         if taken:
-            raise _usage(f"{robots_text(taken)} already connected to run {info.run} from another host")
+            raise UsageError(f"{robots_text(taken)} already connected to run {info.run} from another host")
         return info
 
     # -------------------------------------------------------------- files and children
@@ -477,7 +467,7 @@ class Remote:
 
         method = os.environ.get("FLEET_SPAWN", "fork")
         if method not in ("fork", "exec"):
-            raise _usage(f"FLEET_SPAWN must be 'fork' or 'exec', got '{method}'")
+            raise UsageError(f"FLEET_SPAWN must be 'fork' or 'exec', got '{method}'")
         if method == "fork" and launcher._zenoh_threads():  # fetched in this process: no fork now
             method = "exec"
         if method == "fork":

@@ -65,6 +65,7 @@ import numpy as np
 from scipy.spatial.distance import pdist
 
 from fleet import messages as m
+from fleet.cli import UsageError
 from fleet import metrics, radio, readback
 from fleet.readback import disable_analytics
 from fleet.scenario import Scenario, to_dict
@@ -794,16 +795,10 @@ def _check_stop() -> None:
 # ----------------------------------------------------------------------------- sub-commands
 
 
-def _usage(msg: str) -> Exception:
-    from fleet.cli import UsageError
-
-    return UsageError(msg)
-
-
 def _recording_path(p: Path) -> Path:
     path = p / "recording.rrd" if p.is_dir() else p
     if not path.is_file():
-        raise _usage(f"no recording at {path}")
+        raise UsageError(f"no recording at {path}")
     return path
 
 
@@ -811,7 +806,7 @@ def _read(p: Path) -> readback.Recording:
     try:
         return readback.read(p)
     except readback.ReadbackError as exc:
-        raise _usage(str(exc)) from None
+        raise UsageError(str(exc)) from None
 
 
 def recomputed_summary(r: readback.Recording) -> dict[str, Any]:
@@ -849,7 +844,7 @@ def cmd_metrics(args: argparse.Namespace) -> int:
         try:
             ref = json.loads(Path(args.compare).read_text())
         except (OSError, ValueError) as exc:
-            raise _usage(f"cannot read {args.compare}: {exc}") from None
+            raise UsageError(f"cannot read {args.compare}: {exc}") from None
         bad = compare_metrics(summ, ref)
         if bad:
             print("metrics differ from " + str(args.compare) + ": " + "; ".join(bad), file=sys.stderr)
@@ -883,7 +878,7 @@ def cmd_review(args: argparse.Namespace) -> int:
         try:
             print(report.table(json.loads(summary_json.read_text())))
         except ValueError:
-            raise _usage(f"{summary_json}: not valid JSON") from None
+            raise UsageError(f"{summary_json}: not valid JSON") from None
     else:
         r = _read(path)
         _note_incomplete(r, path)
@@ -914,7 +909,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
         try:
             times = [float(t) for t in args.times.split(",")]
         except ValueError:
-            raise _usage(f"bad --times '{args.times}' (use e.g. 0,10,30,60)") from None
+            raise UsageError(f"bad --times '{args.times}' (use e.g. 0,10,30,60)") from None
     for p in plots.render(r, out, snapshot_times_s=times):
         print(p)
     return 0

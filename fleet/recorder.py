@@ -66,7 +66,7 @@ from scipy.spatial.distance import pdist
 
 from fleet import messages as m
 from fleet.cli import UsageError
-from fleet import metrics, radio, readback
+from fleet import cells, metrics, radio, readback
 from fleet.readback import disable_analytics
 from fleet.scenario import Scenario, to_dict
 
@@ -216,11 +216,9 @@ def blueprint(s: Scenario) -> Any:
 
 
 class _Radio:
-    """Replays the receiving robots' radio decisions to know which links delivered.
-
-    Its "heard" counts every other robot's state (the medium's view); a robot's own counter
-    counts only the states of its listening area (:mod:`fleet.cells`). What is in range,
-    delivered and lost is the same either way."""
+    """Replays the receiving robots' radio decisions to know which links delivered, and
+    their listening areas (:mod:`fleet.cells`) as :class:`fleet.robot.RobotNode` moves them,
+    so that its counters are the robots' own."""
 
     def __init__(self, s: Scenario, seed: int):
         r = s.radio
@@ -230,6 +228,15 @@ class _Radio:
         self.bad: dict[tuple[int, int], bool] = {}
         n = s.run.robots
         self.totals = np.zeros((n, 4), dtype=np.int64)  # per receiver: heard, delivered, dropped_range, dropped_loss
+        self.cell_m, self.margin_m = r.cell_m, r.cell_margin_m
+        self.areas: dict[int, cells.Area] = {}  # receiver -> its area for the states published now
+
+    def follow(self, recv: dict[int, tuple[float, float]]) -> None:
+        """End of a tick: every receiver's area for the next tick's states (``recv``: the
+        true positions; first call: the initial poses)."""
+        if self.cell_m > 0:
+            for i, (x, y) in recv.items():
+                self.areas[i] = cells.follow(self.areas.get(i), x, y, self.p.range_m, self.margin_m, self.cell_m)
 
     def hear(self, sims: list[m.SimState], recv: dict[int, tuple[float, float]]) -> tuple[list[tuple[int, int]], np.ndarray]:
         """Delivered (src, dst) pairs of one radio period and its (heard, delivered, range, loss) counts.
@@ -247,6 +254,9 @@ class _Radio:
         exy = np.array([(x.emu_x, x.emu_y) for x in sims])
         d = np.hypot(exy[:, None, 0] - rxy[None, :, 0], exy[:, None, 1] - rxy[None, :, 1])
         other = src[:, None] != rid[None, :]
+        if self.areas:  # a state from outside a receiver's area never reaches it
+            cell = [cells.cell_of(x.emu_x, x.emu_y, self.cell_m) for x in sims]
+            other &= np.array([[c in self.areas[int(i)].cells for i in rid] for c in cell], dtype=bool).reshape(other.shape)
         inr = (d <= p.range_m) & other
         for a, b in np.argwhere(other & (np.abs(d - p.range_m) <= 1e-9 * max(1.0, p.range_m))):
             d[a, b] = math.hypot(sims[a].emu_x - rxy[b, 0], sims[a].emu_y - rxy[b, 1])
@@ -388,6 +398,7 @@ class RerunSink:
         rec.log(readback.RECORD, rr.AnyValues(**layouts), static=True)
         self.q[:] = poses
         self.qs[:] = poses
+        self._radio.follow({i: (float(x), float(y)) for i, (x, y, _) in enumerate(poses)})
         colors = self.colors = palette(n)
         labels = [str(i) for i in range(n)]
         r_b = s.arena.body_radius_m
@@ -543,9 +554,10 @@ class RerunSink:
             self._fleet(k1, events)
         if have_telem:
             self._per_robot()
+        recv = {int(i): (float(self.q[i, 0]), float(self.q[i, 1])) for i in np.flatnonzero(seen)}
         if sims:
-            recv = {int(i): (float(self.q[i, 0]), float(self.q[i, 1])) for i in np.flatnonzero(seen)}
             self._links(k1, sims, recv)
+        self._radio.follow(recv)  # as each robot does at the end of its tick, before this tick's impairments
         for imp in impairs:  # robots apply an impairment after hearing that tick's states
             self._radio.impair(imp)
             changed = {f: getattr(imp, f) for f in ("loss", "burst_len", "latency_ms", "jitter_ms", "range_m") if getattr(imp, f) >= 0}

@@ -59,12 +59,9 @@ def run(tmp_path_factory, private_home):
         for st in msgs:
             if isinstance(st, m.RadioStats):
                 checks.append(st.robot_id)
-                # in range, delivered, lost: a robot's own "heard" counts only the states of its
-                # listening area (fleet.cells), the replay every other robot's
-                want = (st.heard - st.dropped_range, st.delivered, st.dropped_loss)
-                h, d, r, lost = (int(x) for x in before[st.robot_id])
-                if (h - r, d, lost) != want:
-                    mismatches.append((k, st.robot_id, (h - r, d, lost), want))
+                want = (st.heard, st.delivered, st.dropped_range, st.dropped_loss)
+                if tuple(before[st.robot_id]) != want:
+                    mismatches.append((k, st.robot_id, tuple(before[st.robot_id]), want))
         sink.observe(k, msgs)
 
     rec, wall = inproc.run(s, s.run.seed, on_tick=on_tick)
@@ -164,6 +161,31 @@ def test_readback_rebuilds_the_record_exactly(run, which):
         same = (isinstance(a[k], float) and math.isnan(a[k]) and math.isnan(b[k])) or a[k] == b[k]
         assert same, (k, a[k], b[k])
     assert b["trajectory_sha256"] == run.rec.sha256()
+
+
+def test_link_replay_follows_listening_areas_and_live_range_changes(tmp_path, private_home):
+    """2 m cells, crossed all the time, and the radio range raised then lowered mid-run: the
+    replayed counters are still every robot's own (fleet.cells areas replayed exactly)."""
+    s = _scenario().replace(run={"robots": 8, "duration_s": 8.0}, radio={"cell_m": 2.0, "cell_margin_m": 0.5})
+    inject = {40: [m.Impair(range_m=12.0)], 100: [m.Impair(range_m=6.0)]}
+    sink = recorder.RerunSink(s, rrd_path=tmp_path / "recording.rrd", info={"transport": "inproc", "clock": "lockstep"})
+    checks, mismatches = 0, []
+
+    def on_tick(k, msgs):
+        nonlocal checks
+        before = sink.link_totals
+        for st in msgs:
+            if isinstance(st, m.RadioStats):
+                checks += 1
+                want = (st.heard, st.delivered, st.dropped_range, st.dropped_loss)
+                if tuple(before[st.robot_id]) != want:
+                    mismatches.append((k, st.robot_id, tuple(before[st.robot_id]), want))
+        sink.observe(k, list(msgs) + inject.get(k + 1, []))  # injected at k + 1: as if sent during k
+
+    _, wall = inproc.run(s, s.run.seed, on_tick=on_tick, inject=inject)
+    sink.close(wall)
+    assert checks >= 8 * 7 and mismatches == []
+    assert sink.link_totals[:, 0].sum() < 7 * sink.link_totals[:, 0].size * s.ticks // 2  # cells hid most states
 
 
 def test_link_replay_matches_the_robots_radio_counters(run):

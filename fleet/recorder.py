@@ -255,8 +255,10 @@ class _Radio:
         d = np.hypot(exy[:, None, 0] - rxy[None, :, 0], exy[:, None, 1] - rxy[None, :, 1])
         other = src[:, None] != rid[None, :]
         if self.areas:  # a state from outside a receiver's area never reaches it
-            cell = [cells.cell_of(x.emu_x, x.emu_y, self.cell_m) for x in sims]
-            other &= np.array([[c in self.areas[int(i)].cells for i in rid] for c in cell], dtype=bool).reshape(other.shape)
+            index: dict[cells.Cell, int] = {}
+            of = [index.setdefault(cells.cell_of(x.emu_x, x.emu_y, self.cell_m), len(index)) for x in sims]
+            held = np.array([[c in self.areas[int(i)].cells for c in index] for i in rid], dtype=bool)  # receiver x cell
+            other &= held[:, of].T
         inr = (d <= p.range_m) & other
         for a, b in np.argwhere(other & (np.abs(d - p.range_m) <= 1e-9 * max(1.0, p.range_m))):
             d[a, b] = math.hypot(sims[a].emu_x - rxy[b, 0], sims[a].emu_y - rxy[b, 1])

@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 from fleet import scenario as sc
+from fleet.nodes import agent  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -17,8 +18,12 @@ def test_builtin_scenarios_load_and_meet_the_design_conditions(name):
     assert s.name == name and s.run.description
     d = sc.check_design(s)
     f = s.flocking
-    # Section 4.3.2 and the contact guarantee
+    # Section 4.3.2 / Theorem 4: ideal neighbours are real neighbours
     assert f.r_d_m <= f.r_i_m <= s.radio.range_m - 2 * s.design.d_e_m
+    if s.run.vehicle == "agent":  # Chapter 3: (3.14) for the L1 agents, checked at load
+        if s.agents.control == "l1":
+            assert 0 < agent.l1_norm_bound(s) < 1
+        return
     assert f.r_c_m - 2 * s.design.d_e_m >= 2 * s.arena.body_radius_m
     if s.inner.kind == "l1":
         assert d["l1_norm_v"] * s.design.lipschitz_v < 1 and d["l1_norm_w"] * s.design.lipschitz_w < 1

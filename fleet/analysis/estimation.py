@@ -26,11 +26,13 @@ def estimation_summary(rec: Record, fix_age: np.ndarray | None = None, stale_aft
     ``est_heading_error_rms_rad``, ``est_heading_error_max_rad`` and, with fix ages,
     ``fix_age_mean_s``, ``fix_age_p95_s``, ``fix_age_max_s`` and ``dead_reckoning_fraction``
     (share of robot-ticks whose newest fix was older than ``stale_after_s``, or that had
-    none yet).
+    none yet). None of them for vehicles that report no pose estimate (they know their pose).
     """
     est, tru = rec.est[1:], rec.truth[1:]
     pos = np.linalg.norm(est[..., :2] - tru[..., :2], axis=-1).ravel()
     pos = pos[~np.isnan(pos)]
+    if not pos.size:
+        return {}
     head = np.abs(wrap_array(est[..., 2] - tru[..., 2])).ravel()
     head = head[~np.isnan(head)]
     nan = math.nan

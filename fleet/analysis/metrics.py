@@ -8,7 +8,10 @@ Definitions (all distances in metres, centre to centre):
 * **tracking error**: ||q_i - q_s^i|| between a robot and its own simulator; max and RMS
   over all robots and ticks after ``run.transient_s``;
 * **final speed / heading mismatch**: mean of |v_i - v_t| and |theta_i - theta_t| over all
-  robots and over the last ``FINAL_WINDOW_S`` seconds;
+  robots and over the last ``FINAL_WINDOW_S`` seconds; **final velocity mismatch**: mean of
+  ||p_i - p_t|| (velocity vectors) over the same window;
+* **link breaks**: times a pair within radio range drifts out of it, sampled every radio
+  period after ``run.transient_s`` (Fig. 3.5: "a formed link breaks");
 * **components**: connected components of the communication graph (physical distance
   <= radio range) at the last tick;
 * **deviation energy** (Olfati-Saber 2006): E = sum over edges (||q_i - q_j|| - r_d)^2 /
@@ -19,6 +22,7 @@ Definitions (all distances in metres, centre to centre):
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 from scipy.sparse import coo_matrix
@@ -26,6 +30,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import pdist
 
+from fleet import plugins
 from fleet.analysis.estimation import estimation_summary
 from fleet.analysis.record import Record
 from fleet.control.unicycle import wrap_array
@@ -65,6 +70,16 @@ def deviation_energy(q: np.ndarray, r_i: float, r_d: float) -> float:
     return float(np.sum((d - r_d) ** 2) / (len(pairs) + 1))
 
 
+Metrics = Callable[[Record], dict[str, float | int]]
+_METRICS: list[Metrics] = []
+
+
+def register_metrics(fn: Metrics) -> None:
+    """Add a vehicle kind's own metrics: ``fn(rec)`` returns its keys (an empty dict for a
+    record it has nothing to say about)."""
+    _METRICS.append(fn)
+
+
 def compute(rec: Record) -> dict[str, float | int | str]:
     s = rec.s
     tick = s.run.tick_s
@@ -81,7 +96,11 @@ def compute(rec: Record) -> dict[str, float | int | str]:
     kf = max(0, len(q) - 1 - int(round(FINAL_WINDOW_S / tick)))
     speed_mm = np.abs(rec.truth[kf:, :, 3] - rec.target[kf:, None, 3])
     head_mm = np.abs(wrap_array(rec.truth[kf:, :, 2] - rec.target[kf:, None, 2])) if N else np.zeros(1)
+    vel = lambda a: a[..., 3:4] * np.stack([np.cos(a[..., 2]), np.sin(a[..., 2])], axis=-1)  # noqa: E731
+    vel_mm = np.linalg.norm(vel(rec.truth[kf:]) - vel(rec.target[kf:, None]), axis=-1)
     stride = max(1, int(round(s.radio.period_s / tick)))
+    linked = np.nan_to_num(rr[k0::stride], nan=np.inf) <= s.radio.range_m
+    breaks = int((linked[:-1] & ~linked[1:]).sum()) if len(linked) > 1 else 0
     comps = [components(q[k], s.radio.range_m) for k in range(k0, len(q), stride)]
     energy = [deviation_energy(q[k], s.flocking.r_i_m, s.flocking.r_d_m) for k in range(k0, len(q), stride)]
     final_c = components(q[-1], s.radio.range_m)
@@ -98,6 +117,8 @@ def compute(rec: Record) -> dict[str, float | int | str]:
         "rms_tracking_error_m": float(np.sqrt(np.mean(err**2))) if err.size else math.nan,
         "final_speed_mismatch_mps": float(np.nanmean(speed_mm)),
         "final_heading_mismatch_rad": float(np.nanmean(head_mm)),
+        "final_velocity_mismatch_mps": float(np.nanmean(vel_mm)),
+        "link_breaks": breaks,
         "final_components": final_c,
         "final_relative_connectivity": rel(final_c, alive_final),
         "min_relative_connectivity": float(min(rel(c, N) for c in comps)) if comps else math.nan,
@@ -108,6 +129,9 @@ def compute(rec: Record) -> dict[str, float | int | str]:
     }
     out.update(radio_summary(rec))
     out.update(estimation_summary(rec))
+    plugins.load()
+    for fn in _METRICS:
+        out.update(fn(rec))
     return out
 
 

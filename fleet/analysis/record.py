@@ -4,12 +4,36 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
+from fleet import plugins
 from fleet.scenario import Scenario
+from fleet.wire import keys
 from fleet.wire import messages as m
+
+Observer = Callable[["Record", Any], bool]
+_OBSERVERS: dict[type, Observer] = {}
+
+
+def register_observer(cls: type, observe: Observer) -> None:
+    """Let a vehicle kind's own message type fill the record: ``observe(rec, msg)`` writes
+    its rows (into the shared arrays and :meth:`Record.channel`) and returns False to
+    refuse a message whose tick or robot id lies outside the run."""
+    if cls in _OBSERVERS:
+        raise TypeError(f"{cls.__name__} has a record observer already")
+    _OBSERVERS[cls] = observe
+
+
+def recorded_patterns() -> tuple[str, ...]:
+    """The topic patterns whose messages a record is made of (the core states, then the
+    registered kinds' own)."""
+    plugins.load()
+    own = tuple(keys.pattern(cls.TOPIC) for cls in _OBSERVERS)
+    return (keys.ROBOT_TRUTH, keys.ROBOT_TELEMETRY, keys.TARGET, keys.ROBOT_STATS, *own)
 
 
 @dataclass
@@ -17,7 +41,13 @@ class Record:
     """truth[k, i] = (x, y, theta, v, w); sim[k, i] = (x_s, y_s, theta_s, v_s, w_s);
     cmd[k, i] = (v_c, w_c, sigma_v, sigma_w); est[k, i] = (x, y, theta); target[k] = (x, y, theta, v);
     fix_age[k, i] in seconds.
-    Rows a robot never reported stay NaN (a crashed robot)."""
+    Rows a robot never reported stay NaN (a crashed robot).
+
+    The meaning is shared by every vehicle kind: ``truth`` is where the vehicle is, its
+    heading (for a point agent, its velocity's direction) and speed; ``sim`` where its
+    reference (the simulator, the virtual ideal agent) is. A kind's own quantities go in
+    ``extra[name]`` (``(ticks + 1, robots, width)``, see :meth:`channel`).
+    """
 
     s: Scenario
     truth: np.ndarray
@@ -27,6 +57,18 @@ class Record:
     target: np.ndarray
     stats: dict[int, m.RadioStats] = field(default_factory=dict)
     fix_age: np.ndarray | None = None  # (ticks + 1, robots): newest fix's age, -1 before the first
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def channel(self, name: str, width: int) -> np.ndarray:
+        """The extra array ``name`` (``(ticks + 1, robots, width)``, NaN until written)."""
+        a = self.extra.get(name)
+        if a is None:
+            a = self.extra[name] = np.full((*self.truth.shape[:2], width), np.nan)
+        return a
+
+    def in_run(self, tick: int, robot_id: int) -> bool:
+        """True if a report of ``(tick, robot_id)`` fits the run."""
+        return 0 <= tick < self.truth.shape[0] and 0 <= robot_id < self.truth.shape[1]
 
     @classmethod
     def empty(cls, s: Scenario, initial: list[tuple[float, float, float]], target0: m.TargetState) -> "Record":
@@ -71,6 +113,10 @@ class Record:
                     refused += 1
                     continue
                 self.stats[msg.robot_id] = newest_stats(self.stats.get(msg.robot_id), msg)
+            else:
+                own = _OBSERVERS.get(type(msg))
+                if own is not None and not own(self, msg):
+                    refused += 1
         return refused
 
     def truncated(self, ticks: int) -> "Record":
@@ -83,7 +129,15 @@ class Record:
         n = ticks + 1
         cut = lambda a: None if a is None else a[:n].copy()  # noqa: E731
         return Record(
-            s, cut(self.truth), cut(self.sim), cut(self.cmd), cut(self.est), cut(self.target), dict(self.stats), cut(self.fix_age)
+            s,
+            cut(self.truth),
+            cut(self.sim),
+            cut(self.cmd),
+            cut(self.est),
+            cut(self.target),
+            dict(self.stats),
+            cut(self.fix_age),
+            {k: cut(a) for k, a in self.extra.items()},
         )
 
     def sha256(self) -> str:

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
-from fleet import plugins
+from fleet import plugins, scenario
 from fleet.scenario import Scenario
 from fleet.wire import messages as m
 
@@ -75,6 +75,11 @@ class Kind:
     process may take to exit at the end; ``initial(s)``: messages every node hears before
     tick 0; ``outlines(s)``: line strips the arena view draws, by entity name (a path,
     the cameras' tiles).
+
+    A vehicle kind runs when the scenario's ``run.vehicle`` names it (its ``count`` is
+    then ``run.robots``, else 0); ``start(s, seed)`` gives its vehicles' starting poses
+    ``(x, y, heading)`` (the record's tick 0) and ``facts(s, seed, i)`` what the recording
+    keeps of vehicle ``i`` besides (its drawn unknown parameters, say).
     """
 
     name: str
@@ -89,6 +94,8 @@ class Kind:
     initial: Callable[[Scenario], list[Any]] | None = None
     outlines: Callable[[Scenario], dict[str, list[list[tuple[float, float]]]]] | None = None
     tools: tuple[Tool, ...] = ()
+    start: Callable[[Scenario, int], list[tuple[float, float, float]]] | None = None
+    facts: Callable[[Scenario, int, int], dict[str, Any]] | None = None
 
 
 _KINDS: dict[str, Kind] = {}
@@ -105,8 +112,35 @@ def register(kind: Kind) -> Kind:
     for other in _KINDS.values():
         if _ids_overlap(kind, other):
             raise TypeError(f"node kinds '{kind.name}' and '{other.name}' share node ids")
+    if kind.vehicle:
+        if kind.start is None:
+            raise TypeError(f"vehicle kind '{kind.name}' needs start(s, seed)")
+        scenario.register_vehicle(kind.name)
     _KINDS[kind.name] = kind
     return kind
+
+
+def vehicle_count(name: str) -> Callable[[Scenario], int]:
+    """``count`` of a vehicle kind: ``run.robots`` when the scenario's vehicle is ``name``."""
+    return lambda s: s.run.robots if s.run.vehicle == name else 0
+
+
+def vehicle(s: Scenario) -> Kind:
+    """The kind of the scenario's vehicles (``run.vehicle``)."""
+    return kind(s.run.vehicle)
+
+
+def initial_poses(s: Scenario, seed: int) -> list[tuple[float, float, float]]:
+    """The starting pose ``(x, y, heading)`` of every vehicle of a run."""
+    start = vehicle(s).start
+    assert start is not None  # register() refuses a vehicle kind without one
+    return start(s, seed)
+
+
+def vehicle_facts(s: Scenario, seed: int, i: int) -> dict[str, Any]:
+    """What the recording keeps of vehicle ``i`` (its kind's ``facts``; none by default)."""
+    facts = vehicle(s).facts
+    return {} if facts is None else facts(s, seed, i)
 
 
 def _ids_overlap(a: Kind, b: Kind) -> bool:

@@ -24,7 +24,7 @@ import numpy as np
 
 from fleet.control import guidance, inner, kanayama
 from fleet.control.unicycle import arc, wrap
-from fleet.nodes import Kind, register
+from fleet.nodes import Kind, register, vehicle_count
 from fleet.scenario import ChannelSpec, Scenario
 from fleet.sim import cells, estimation, radio, streams
 from fleet.sim.plant import Channel, Disturbance, Plant, PlantState
@@ -107,6 +107,12 @@ def estimator_params(s: Scenario, robot_id: int, seed: int) -> estimation.Estima
 def robot_plant(s: Scenario, robot_id: int, seed: int) -> Plant:
     rng = streams.plant(seed, robot_id)
     return Plant(_channel(s.plant.v, rng, s.h), _channel(s.plant.w, rng, s.h))
+
+
+def plant_facts(s: Scenario, seed: int, robot_id: int) -> dict[str, Any]:
+    """The robot's drawn plant channels (4.1), for the recording."""
+    p = robot_plant(s, robot_id, seed)
+    return {"plant_v_ab": [p.v.a, p.v.b], "plant_w_ab": [p.w.a, p.w.b]}
 
 
 def inner_loops(s: Scenario, plant_nominal: tuple[ChannelSpec, ChannelSpec]) -> tuple[Any, Any]:
@@ -336,10 +342,12 @@ register(
     Kind(
         "robot",
         build=lambda s, seed, index, ctx: RobotNode(s, index, seed),
-        count=lambda s: s.run.robots,
+        count=vehicle_count("robot"),
         node_id0=NODE_ID0,
         order=ORDER,
         many=True,
         vehicle=True,
+        start=initial_poses,
+        facts=plant_facts,
     )
 )

@@ -59,7 +59,6 @@ from typing import Any
 import numpy as np
 
 from fleet import nodes
-from fleet.nodes.robot import initial_poses, robot_plant
 from fleet.recording import views
 from fleet.recording.frame import FleetFrame, TickNews
 from fleet.recording.links import LinkReplay
@@ -135,6 +134,7 @@ class RerunSink:
         self._record = RecordLayer(rr, self.rec)
         self._frame = FleetFrame(s)
         self._views = views.Views(rr, self.rec, s)
+        self._kind_views = views.kind_views(rr, self.rec, s)
         self._radio = LinkReplay(s, self.seed)
         self._radio_every = _every(s.radio.period_s, self.tick_s)
         self._trail_every = _every(TRAIL_EVERY_S, self.tick_s)
@@ -181,10 +181,12 @@ class RerunSink:
             "rerun_sdk": rr.__version__,
             **info,
         }
-        poses = np.asarray(initial_poses(s, self.seed), dtype=np.float64).reshape(n, 3)
+        poses = np.asarray(nodes.initial_poses(s, self.seed), dtype=np.float64).reshape(n, 3)
         self._record.start(s, run, poses)
         self._radio.follow({i: (float(x), float(y)) for i, (x, y, _) in enumerate(poses)})
         self._views.static()
+        for kv in self._kind_views:
+            kv.static()
         for i in range(n):
             facts: dict[str, Any] = {"robot_id": [i], "color_rgb": self._views.colors[i].astype(np.int64), "start_pose": poses[i]}
             facts.update(self._plant_facts(i))
@@ -199,8 +201,7 @@ class RerunSink:
 
     def _plant_facts(self, i: int) -> dict[str, Any]:
         try:
-            p = robot_plant(self.s, i, self.seed)
-            return {"plant_v_ab": [p.v.a, p.v.b], "plant_w_ab": [p.w.a, p.w.b]}
+            return nodes.vehicle_facts(self.s, self.seed, i)
         except Exception:  # noqa: BLE001 - the facts are a convenience, never a reason to fail
             return {}
 
@@ -230,6 +231,8 @@ class RerunSink:
             vw.fixes(news.fixes)
         if news.radio_stats:
             vw.network(frame.stats)
+        for kv in self._kind_views:
+            kv.tick(msgs)
         if events:
             vw.events(events)
         self.ticks_observed += 1

@@ -11,12 +11,12 @@ process that records loads it).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
-from typing import Any
+from collections.abc import Callable, Iterable
+from typing import Any, Protocol
 
 import numpy as np
 
-from fleet import nodes
+from fleet import nodes, plugins
 from fleet.analysis import metrics
 from fleet.recording.frame import FleetFrame, Pair
 from fleet.recording.style import palette, triangles
@@ -69,6 +69,30 @@ def _with_alpha(colors: np.ndarray, alpha: int) -> np.ndarray:
 def _lighter(colors: np.ndarray) -> np.ndarray:
     """Halfway to white (uint8, no overflow)."""
     return colors // 2 + 127
+
+
+class KindView(Protocol):
+    """A vehicle kind's own views (registered with :func:`register_view`): ``static()`` once,
+    ``tick(msgs)`` with every tick's messages (the timeline is set by the sink)."""
+
+    def static(self) -> None: ...
+
+    def tick(self, msgs: list[Any]) -> None: ...
+
+
+_KIND_VIEWS: list[Callable[[Any, Any, Scenario], KindView | None]] = []
+
+
+def register_view(factory: Callable[[Any, Any, Scenario], KindView | None]) -> None:
+    """Add a kind's views: ``factory(rr, rec, s)`` returns them, or ``None`` for a run
+    they have nothing to show of."""
+    _KIND_VIEWS.append(factory)
+
+
+def kind_views(rr: Any, rec: Any, s: Scenario) -> list[KindView]:
+    """The registered kinds' views of a run of ``s``."""
+    plugins.load()
+    return [v for f in _KIND_VIEWS if (v := f(rr, rec, s)) is not None]
 
 
 class Views:

@@ -21,8 +21,7 @@ from typing import Any
 
 from fleet import nodes
 from fleet.analysis import summary as report
-from fleet.analysis.record import Record
-from fleet.nodes.robot import initial_poses
+from fleet.analysis.record import Record, recorded_patterns
 from fleet.runtime import multihost
 from fleet.runtime.children import Child, say
 from fleet.runtime.host import pss_mb
@@ -57,8 +56,8 @@ class Collector:
         self.reports: dict[int, Any] = {}  # node id -> NodeReport
         self.finals: dict[int, Any] = {}  # node id -> final Done
         self.refused = 0  # collected states whose robot id or tick lies outside the run
-        self.rec = Record.empty(s, initial_poses(s, self.seed), nodes.initial_inbox(s)[0])
-        self.patterns = (keys.ROBOT_TRUTH, keys.ROBOT_TELEMETRY, keys.TARGET, keys.ROBOT_STATS, keys.RUNTIME_REPORT_ALL)
+        self.rec = Record.empty(s, nodes.initial_poses(s, self.seed), nodes.initial_inbox(s)[0])
+        self.patterns = (*recorded_patterns(), keys.RUNTIME_REPORT_ALL)
 
     # -------------------------------------------------------------- what the bus says
 

@@ -17,7 +17,6 @@ from concurrent.futures import ProcessPoolExecutor
 from fleet import nodes, scenario
 from fleet.analysis import metrics
 from fleet.analysis.record import Record
-from fleet.nodes.robot import initial_poses
 from fleet.scenario import Scenario
 from fleet.wire import keys
 from fleet.wire import messages as m
@@ -57,7 +56,7 @@ def run(
     members = [nodes.build(kind, s, seed, i) for kind, i in nodes.fleet_specs(s)]
     bus = MemoryBus(members)
     init = nodes.initial_inbox(s)
-    rec = Record.empty(s, initial_poses(s, seed), init[0])
+    rec = Record.empty(s, nodes.initial_poses(s, seed), init[0])
     inboxes = bus.route(init)
     t0 = time.perf_counter()
     for k in range(s.ticks):

@@ -111,17 +111,32 @@ class Section:
     name: str
     spec: type
     validate: Callable[[Any], None] | None = None
+    check: Callable[["Scenario"], None] | None = None  # relations with the other tables
 
 
 _SECTIONS: dict[str, Section] = {}
+_VEHICLES: set[str] = set()
+DEFAULT_VEHICLE = "robot"  # the unicycle robots of Chapter 4, which the core tables describe
 _CORE = tuple(f.name for f in dataclasses.fields(Scenario) if f.name != "sections")
 
 
-def register_section(name: str, spec: type, validate: Callable[[Any], None] | None = None) -> None:
-    """Add the table ``[name]``, read into the frozen dataclass ``spec``."""
+def register_section(
+    name: str,
+    spec: type,
+    validate: Callable[[Any], None] | None = None,
+    check: Callable[["Scenario"], None] | None = None,
+) -> None:
+    """Add the table ``[name]``, read into the frozen dataclass ``spec``; ``validate(table)``
+    checks the table alone, ``check(scenario)`` its relations with the rest of the scenario
+    (both raise :class:`ScenarioError`)."""
     if name in _CORE or name in _SECTIONS or name in ("sections", "extends"):
         raise TypeError(f"scenario section '{name}' exists already")
-    _SECTIONS[name] = Section(name, spec, validate)
+    _SECTIONS[name] = Section(name, spec, validate, check)
+
+
+def register_vehicle(name: str) -> None:
+    """Let ``run.vehicle`` name a vehicle node kind (:func:`fleet.nodes.register` calls it)."""
+    _VEHICLES.add(name)
 
 
 def _default_sections() -> tuple[tuple[str, Any], ...]:
@@ -225,11 +240,18 @@ def validate(s: Scenario) -> None:
     _require(1 <= r.substeps <= 1000, f"run.substeps must be in 1..1000, got {r.substeps}")
     _require(1 <= r.guidance_every <= r.substeps, "run.guidance_every must be in 1..substeps")
     _require(r.transient_s >= 0, "run.transient_s must be >= 0")
+    _require(r.vehicle in _VEHICLES, f"run.vehicle must be one of {', '.join(sorted(_VEHICLES))}; got '{r.vehicle}'")
     _require(
         a.init_x_m[0] < a.init_x_m[1] and a.init_y_m[0] < a.init_y_m[1],
         "arena.init_x_m/init_y_m must be [low, high] with low < high",
     )
     _require(a.body_radius_m > 0 and s.target.body_radius_m > 0, "body_radius_m must be > 0")
+    tg = s.target
+    _require(tg.process_noise_psd_m2ps3 >= 0, "target.process_noise_psd_m2ps3 must be >= 0")
+    _require(
+        tg.process_noise_psd_m2ps3 == 0 or not (tg.waypoints_m or tg.heading_schedule),
+        "target.process_noise_psd_m2ps3 applies to a straight path only (no waypoints_m, no heading_schedule)",
+    )
     _require(0 < f.r_c_m < f.r_d_m < f.r_i_m, f"need 0 < flocking.r_c_m < r_d_m < r_i_m, got {f.r_c_m}, {f.r_d_m}, {f.r_i_m}")
     _require(0 < f.R_c_m < f.R_d_m, f"need 0 < flocking.R_c_m < R_d_m, got {f.R_c_m}, {f.R_d_m}")
     for k in ("k_v", "k_omega", "k_1", "k_2", "h", "turn_rate_max_rps"):
@@ -282,6 +304,8 @@ def validate(s: Scenario) -> None:
         check = _SECTIONS[name].validate
         if check is not None:
             check(value)
+        if _SECTIONS[name].check is not None:
+            _SECTIONS[name].check(s)
     e = s.estimator
     _require(0 < e.pos_gain <= 1 and 0 < e.heading_gain <= 1, "estimator gains must be in (0, 1]")
     _require(s.design.d_e_m > 0, "design.d_e_m must be > 0")
@@ -300,8 +324,13 @@ def check_design(s: Scenario) -> dict[str, float]:
     - r_d <= r' <= r - 2 d_e: simulators that interact are carried by robots that hear each other.
     - r_c - 2 d_e >= 2 body radius: simulators never closer than r_c keep robots apart.
     - R_c - d_e >= robot + target body radius: likewise against the (real) target.
+
+    Only for the unicycle robots (``run.vehicle = "robot"``); another vehicle kind checks
+    its own design with its section's ``check``.
     """
     out: dict[str, float] = {}
+    if s.run.vehicle != DEFAULT_VEHICLE:  # the tables checked here describe the unicycle robots
+        return out
     if inner.kind(s.inner.kind).l1_design:
         for ch, lip in (("v", s.design.lipschitz_v), ("w", s.design.lipschitz_w)):
             p: L1Params = getattr(s.inner, f"l1_{ch}")

@@ -22,6 +22,7 @@ class RunSpec:
     substeps: int = 10  # onboard loops run at tick_s / substeps
     guidance_every: int = 1  # the flocking law (4.3) runs every this many onboard steps
     transient_s: float = 5.0  # metrics of tracking error start after this
+    vehicle: str = "robot"  # the vehicles' node kind: robot (Chapter 4 unicycles) or a plug-in's
 
 
 @dataclass(frozen=True)
@@ -43,6 +44,9 @@ class TargetSpec:
     # if given, the target drives these points in order at speed_mps, then stops
     waypoints_m: tuple[tuple[float, float], ...] = ()
     body_radius_m: float = 0.25
+    # white-noise acceleration of this power spectral density (m^2/s^3) on a straight path:
+    # the constant-velocity target with process noise of (3.2); 0: exactly the path
+    process_noise_psd_m2ps3: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,9 @@ stream              draws                                                  key
 ``ODOMETRY``        one robot's odometry scale and bias errors             seed, robot id
 ``CAMERA_NOISE``    one camera's pixel noise, dropouts and mix-ups         seed, camera id
 ``CALIBRATION``     one camera's calibration residuals                     seed, camera id
+``AGENT_START``     the Chapter 3 agents' start positions and velocities   seed
+``TARGET_NOISE``    the target's process noise (3.2)                       seed
+``TARGET_FIX``      one agent's measurements of the target (3.3)           seed, robot id
 ==================  =====================================================  =================
 
 Counter-based streams of the radio (:func:`fleet.sim.radio.uniform`, a hash of seed,
@@ -31,6 +34,9 @@ PLANT = 0x91A47
 ODOMETRY = 0x0D0E7
 CAMERA_NOISE = 0xCA3E7A
 CALIBRATION = 0xCA1B
+AGENT_START = 0xA9E27
+TARGET_NOISE = 0x7A29E7
+TARGET_FIX = 0x7F1C
 RADIO_LOSS = 1
 RADIO_JITTER = 3
 
@@ -53,3 +59,15 @@ def camera_noise(seed: int, camera_id: int) -> np.random.Generator:
 
 def calibration(seed: int, camera_id: int) -> np.random.Generator:
     return np.random.default_rng([seed, CALIBRATION, camera_id])
+
+
+def agent_start(seed: int) -> np.random.Generator:
+    return np.random.default_rng([seed, AGENT_START])
+
+
+def target_noise(seed: int) -> np.random.Generator:
+    return np.random.default_rng([seed, TARGET_NOISE])
+
+
+def target_fix(seed: int, robot_id: int) -> np.random.Generator:
+    return np.random.default_rng([seed, TARGET_FIX, robot_id])

@@ -4,7 +4,7 @@ Nodes speak in *topics* (``robot/3/sim``); a transport maps a topic to a key exp
 ``fleet/<run>/<topic>``. The ``<run>`` segment keeps concurrent runs apart. Patterns use
 Zenoh's chunk wildcards: ``*`` matches one chunk, ``**`` any number of chunks.
 
-*Spatial* topics (:data:`SPATIAL`: the robots' simulator states) carry the sender's cell
+*Spatial* topics (:data:`SPATIAL`: the robots' simulator states, the agents' broadcasts) carry the sender's cell
 (:mod:`fleet.wire.cellid`) as one more chunk, ``fleet/<run>/robot/3/sim/4_-1``, so that a robot
 subscribes only to the cells around it; a subscriber to the topic pattern itself hears
 every cell.
@@ -23,6 +23,10 @@ TELEMETRY = "robot/{robot_id}/telemetry"
 STATS = "robot/{robot_id}/stats"
 TARGET = "target/state"
 IMPAIR = "control/impair"
+# Chapter 3 agents (fleet.wire.agents): the broadcast of a virtual agent and its target
+# estimate (spatial, like a robot's simulator state), and the agent's telemetry
+AGENT_STATE = "agent/{robot_id}/state"
+AGENT_TELEMETRY = "agent/{robot_id}/telemetry"
 
 
 def pattern(template: str) -> str:
@@ -34,9 +38,11 @@ ROBOT_SIM = pattern(SIM)
 ROBOT_TRUTH = pattern(TRUTH)
 ROBOT_TELEMETRY = pattern(TELEMETRY)
 ROBOT_STATS = pattern(STATS)
+AGENT_STATES = pattern(AGENT_STATE)
+AGENT_TELEMETRIES = pattern(AGENT_TELEMETRY)
 
 
-SPATIAL = (SIM,)  # templates whose keys end in the sender's cell
+SPATIAL = (SIM, AGENT_STATE)  # templates whose keys end in the sender's cell
 _SPATIAL_PATTERNS = tuple(pattern(t) for t in SPATIAL)
 
 

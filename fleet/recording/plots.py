@@ -242,6 +242,44 @@ def l1_estimates(rec: Record, path: Path) -> Path:
     return path
 
 
+def agent_velocities(rec: Record, path: Path) -> Path:
+    """Figs 3.4, 3.6, 3.7: the agents' velocity components against the target's."""
+    n, t = rec.truth.shape[1], _time(rec)
+    cols = _colors(n)
+    fig = _figure(6.5, 5.0)
+    axs = fig.subplots(2, 1, sharex=True)
+    for ax, f, name in ((axs[0], np.cos, "x"), (axs[1], np.sin, "y")):
+        for i in range(n):
+            ax.plot(t, rec.truth[:, i, 3] * f(rec.truth[:, i, 2]), color=cols[i], lw=0.7)
+        ax.plot(t, rec.target[:, 3] * f(rec.target[:, 2]), "k--", lw=1.6, label="target")
+        ax.set_ylabel(f"velocity {name} [m/s]")
+    axs[1].set_xlabel("time [s]")
+    axs[0].legend(loc="best")
+    axs[0].set_title("velocities of the agents")
+    fig.align_ylabels(axs)
+    fig.savefig(path)
+    return path
+
+
+def target_estimates(rec: Record, path: Path) -> Path:
+    """Every agent's error in its estimate of the target's position (3.3); blind agents dashed."""
+    est, meas = rec.extra["target_estimate"], rec.extra["measuring"][..., 0]
+    n, t = est.shape[1], _time(rec)
+    cols = _colors(n)
+    fig = _figure(6.5, 3.5)
+    ax = fig.add_subplot(1, 1, 1)
+    err = np.linalg.norm(est[..., :2] - rec.target[:, None, :2], axis=-1)
+    for i in range(n):
+        blind = not np.nanmax(np.nan_to_num(meas[:, i], nan=0.0)) > 0.5
+        ax.semilogy(t, err[:, i], "--" if blind else "-", color=cols[i], lw=0.8, label=f"agent {i}{' (blind)' if blind else ''}")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("|estimate - target| [m]")
+    ax.set_title("distributed estimation of the target (3.3)")
+    ax.legend(loc="best", fontsize="x-small", ncol=2)
+    fig.savefig(path)
+    return path
+
+
 def render(r: Recording, out_dir: str | Path, snapshot_times_s: Sequence[float] | None = None) -> list[Path]:
     """Write every figure of a run into ``out_dir``; return the paths."""
     import matplotlib  # deferred: see _figure
@@ -257,8 +295,12 @@ def render(r: Recording, out_dir: str | Path, snapshot_times_s: Sequence[float] 
             distances(rec, out / "distances.png"),
             tracking_error(rec, out / "tracking_error.png"),
         ]
-        if rec.s.inner.kind == "l1":
+        if rec.s.run.vehicle == "robot" and rec.s.inner.kind == "l1":
             paths.append(l1_estimates(rec, out / "l1_estimates.png"))
+        if "target_estimate" in rec.extra:  # the Chapter 3 agents
+            paths.append(agent_velocities(rec, out / "agent_velocities.png"))
+            if rec.s.agents.estimate:
+                paths.append(target_estimates(rec, out / "target_estimates.png"))
     return paths
 
 

@@ -11,6 +11,8 @@ one command (``fleet study NAME``) over lockstep, seeded runs, so their tables a
   disturbances, and saturation.
 * :func:`naive_regime` (Fig 4.5(b)): contacts of the naive (proportional) design against its
   gain, the body radius and the start density.
+* :func:`chapter3` (Section 3.5): the double-integrator agents' three claims over seeds,
+  the estimator under radio loss and latency, and the L1 agents against a PD loop.
 """
 
 from __future__ import annotations
@@ -273,5 +275,59 @@ def naive_regime(
             }
         )
     report = {"scenario": ref, "seeds": list(seeds), "rows": rows}
+    (out / "study.json").write_text(json.dumps(report, indent=1, default=str) + "\n")
+    return report
+
+
+CH3_ROWS: tuple[tuple[str, str, dict[str, Any]], ...] = (  # label, scenario, overrides
+    ("ideal law on the uncertain agents (Figs 3.4-3.5)", "ch3-naive-4", {}),
+    ("L1 cascade (Fig 3.6)", "ch3-flock-4", {}),
+    ("PD loop on the virtual agent (not in the thesis)", "ch3-flock-4", {"agents": {"control": "pd"}}),
+    ("L1 cascade, 4 of 10 blind (Figs 3.7-3.8)", "ch3-flock-10", {}),
+    ("the same, 30 % loss and 100 ms latency (not in the thesis)", "ch3-flock-10", {"radio": {"loss": 0.3, "latency_ms": 100.0}}),
+    ("the same with a PD loop (not in the thesis)", "ch3-flock-10", {"agents": {"control": "pd"}}),
+)
+
+
+def chapter3(
+    out: Path,
+    seeds: Sequence[int] = (0, 1, 2, 3, 4),
+    jobs: int = 1,
+    robots: int | None = None,
+    duration_s: float | None = None,
+    progress: Callable[[int, int, float], None] | None = None,
+) -> dict[str, Any]:
+    """Section 3.5 over seeds: one row per (scenario, change), worst case over the seeds
+    (mean for the velocity mismatch and the link breaks). ``robots`` is ignored (each
+    scenario has the thesis's count)."""
+    got: dict[str, dict[str, Any]] = {}
+    for ref in dict.fromkeys(r[1] for r in CH3_ROWS):
+        todo = [
+            (json.dumps([label, seed]), sc.merge(_fleet_over(None, duration_s), over), seed)
+            for label, r, over in CH3_ROWS
+            if r == ref
+            for seed in seeds
+        ]
+        got.update(sw.run_all(ref, todo, out, jobs, progress))
+    rows = []
+    for label, ref, over in CH3_ROWS:
+        runs = [got[json.dumps([label, seed])] for seed in seeds]
+        row: dict[str, Any] = {
+            "scenario": ref,
+            "change": label,
+            "seeds": len(runs),
+            "contacts": sum(r["collisions_robot_robot"] for r in runs),
+            "min agent distance (m)": min(r["min_robot_distance_m"] for r in runs),
+            "max ||q - q_id|| (m)": max(r["max_tracking_error_m"] for r in runs),
+            "final velocity mismatch (m/s, mean)": float(np.mean([r["final_velocity_mismatch_mps"] for r in runs])),
+            "final components (max)": max(r["final_components"] for r in runs),
+            "link breaks (mean)": float(np.mean([r["link_breaks"] for r in runs])),
+        }
+        if sc.load(ref).replace(**over).agents.estimate:
+            row["estimate converged (s, max)"] = max(r["target_estimate_converged_s"] for r in runs)
+            row["final estimate error, blind (m)"] = max(r.get("target_estimate_final_error_blind_m", math.nan) for r in runs)
+            row["final disagreement (m)"] = max(r["consensus_disagreement_final_m"] for r in runs)
+        rows.append(row)
+    report = {"seeds": list(seeds), "rows": rows}
     (out / "study.json").write_text(json.dumps(report, indent=1, default=str) + "\n")
     return report

@@ -511,7 +511,7 @@ def estimate_metrics(rec: Record) -> dict[str, float | int]:
     within :data:`CONVERGED_M` of the target (inf if never).
     """
     est = rec.extra.get("target_estimate")
-    if est is None:
+    if est is None or not rec.s.agents.estimate:  # agents told the target estimate nothing
         return {}
     s = rec.s
     err = np.linalg.norm(est[1:, :, :2] - rec.target[1:, None, :2], axis=-1)  # (ticks, agents)

@@ -81,7 +81,9 @@ def test_the_covariance_ellipse_is_the_two_sigma_contour():
 def _launch_bad(tmp_path: Path, text: str) -> subprocess.CompletedProcess[str]:
     path = tmp_path / "bad.toml"
     path.write_text('extends = "ch3-flock-4"\n' + text)
-    return subprocess.run([*LAUNCH, str(path), "--transport", "inproc", "--no-record"], capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [*LAUNCH, str(path), "--transport", "inproc", "--no-record"], capture_output=True, text=True, timeout=120
+    )
 
 
 @pytest.mark.parametrize(
@@ -90,8 +92,8 @@ def _launch_bad(tmp_path: Path, text: str) -> subprocess.CompletedProcess[str]:
         ("[agents]\nk_filter = 2.0\n", "(3.14)"),  # the thesis's printed K: the L1-norm condition fails
         ("[flocking]\nr_i_m = 7.5\n", "Theorem 4"),  # r' > r - 2 rho
         ("[agents]\nblind = [0, 7]\n", "agents.blind"),
-        ("[agents]\ncontrol = \"pid\"\n", "agents.control"),
-        ("[run]\nvehicle = \"boat\"\n", "run.vehicle"),
+        ('[agents]\ncontrol = "pid"\n', "agents.control"),
+        ('[run]\nvehicle = "boat"\n', "run.vehicle"),
     ],
 )
 def test_a_bad_agent_design_is_refused_at_load_in_one_line(tmp_path, text, words):
@@ -105,3 +107,65 @@ def test_the_l1_condition_holds_for_the_scenarios_design_and_fails_for_a_slow_fi
     assert 0.5 < agent.l1_norm_bound(s) < 1.0
     with pytest.raises(sc.ScenarioError, match="3.14"):
         s.replace(agents={"k_filter": 20.0})
+
+
+# ----------------------------------------------------------------------------- Section 3.5's claims
+
+CLAIM_S = 20.0  # long enough for the flock to form (Figs 3.6 and 3.8: by ~15 s)
+
+
+def test_without_l1_the_uncertain_agents_do_not_flock_and_links_break():
+    """Figs 3.4-3.5: the ideal law (3.6) on the agents of Section 3.5.1 (real states broadcast)."""
+    _, naive = _run("ch3-naive-4", CLAIM_S)
+    _, l1 = _run("ch3-flock-4", CLAIM_S)
+    assert naive["final_velocity_mismatch_mps"] > 10 * l1["final_velocity_mismatch_mps"]
+    assert naive["link_breaks"] >= 1 and naive["final_components"] > 1
+
+
+def test_with_the_l1_cascade_four_agents_flock_and_estimate_the_target():
+    """Fig 3.6: velocities converge to the target's, one flock, every estimate on the target."""
+    rec, out = _run("ch3-flock-4", CLAIM_S)
+    v_t = sc.load("ch3-flock-4").target.speed_mps
+    assert out["final_components"] == 1
+    assert out["final_velocity_mismatch_mps"] < 0.15 * v_t
+    assert out["target_estimate_final_error_m"] < 0.5 and out["consensus_disagreement_final_m"] < 0.3
+    assert np.isfinite(rec.sim[1:]).all()  # every agent reported its virtual agent every tick
+
+
+def test_blind_agents_learn_the_target_through_consensus_alone():
+    """Figs 3.7-3.8: ten agents, four blind; the blind ones' estimates converge like the others'."""
+    _, out = _run("ch3-flock-10", CLAIM_S)
+    assert out["final_components"] == 1 and out["collisions_robot_robot"] == 0
+    assert out["target_estimate_final_error_blind_m"] < 0.5
+    assert out["target_estimate_converged_s"] < CLAIM_S / 2
+    # without the radio a blind agent has only its first guess: consensus is what carried it
+    _, deaf = _run("ch3-flock-10", CLAIM_S, radio=(("loss", 0.999),))
+    assert deaf["target_estimate_final_error_blind_m"] > 10 * out["target_estimate_final_error_blind_m"]
+
+
+def test_loss_and_latency_delay_the_consensus():
+    """Beyond the thesis: 30 % loss and 100 ms latency slow the estimates' convergence."""
+    _, clean = _run("ch3-flock-10", CLAIM_S)
+    _, lossy = _run("ch3-flock-10", CLAIM_S, radio=(("loss", 0.3), ("latency_ms", 100.0)))
+    assert lossy["radio_dropped_loss"] > 0 and lossy["radio_latency_p50_ms"] == 100.0
+    assert lossy["consensus_disagreement_max_m"] >= clean["consensus_disagreement_max_m"]
+    assert lossy["target_estimate_converged_s"] > clean["target_estimate_converged_s"]
+
+
+# ----------------------------------------------------------------------------- over Zenoh
+
+
+def test_a_zenoh_lockstep_run_of_agents_equals_the_in_process_run(tmp_path):
+    """Processes, radio with loss and latency, the collector's record: the same numbers."""
+    args = ["--duration-s", "2", "--loss", "0.2", "--latency-ms", "50", "--no-record"]
+    r = subprocess.run([*LAUNCH, "ch3-flock-4", *args, "--out", str(tmp_path / "z")], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    z = json.loads((tmp_path / "z" / "summary.json").read_text())
+    s = sc.load("ch3-flock-4").replace(run={"duration_s": 2.0}, radio={"loss": 0.2, "latency_ms": 50.0})
+    ref = metrics.compute(inproc.run(s, 0)[0])
+    assert z["trajectory_sha256"] == ref["trajectory_sha256"]
+    for key in ("max_tracking_error_m", "target_estimate_error_rms_m", "consensus_disagreement_max_m", "radio_delivered"):
+        assert z[key] == ref[key], key
+    assert z["robots_crashed"] == 0 and z["malformed_dropped"] == 0 and z["processes"] == 6
+    logs = sorted(p.name for p in (tmp_path / "z").glob("*.log"))
+    assert logs == sorted(["target.log", "positioning.log"] + [f"agent-{i}.log" for i in range(4)])

@@ -15,6 +15,7 @@ from typing import Any
 
 from fleet import nodes
 from fleet import scenario as sc
+from fleet.scenario import faults
 from positioning.cameras import layout
 from positioning.messages import CameraCommand
 from positioning.service import PositioningNode
@@ -26,6 +27,14 @@ ORDER = 1  # ticks after the target, before the robots
 
 def _validate(p: PositioningSpec) -> None:
     validate_positioning(p, sc.ScenarioError)
+
+
+def _check_faults(s: Any) -> None:
+    """Scheduled ``camera-off`` faults name cameras of the layout."""
+    n = s.positioning.n_cameras
+    for f in s.faults:
+        if f.kind == "camera-off" and f.camera >= n:
+            raise sc.ScenarioError(f"fault '{faults.describe(f)}': no camera {f.camera} (the layout has {n}: 0-{n - 1})")
 
 
 def _camera_id(text: str) -> int:
@@ -58,7 +67,7 @@ def _outlines(s: Any) -> dict[str, list[list[tuple[float, float]]]]:
     return {"cameras": tiles} if tiles else {}
 
 
-sc.register_section("positioning", PositioningSpec, _validate)
+sc.register_section("positioning", PositioningSpec, _validate, _check_faults)
 nodes.register(
     nodes.Kind(
         "positioning",

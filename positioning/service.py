@@ -13,10 +13,11 @@ every vehicle seen since its previous broadcast, each pose stamped with its capt
 What the node returns from tick ``k`` arrives at ``t_{k+1}``; a detection is broadcast
 at the first tick it is ready by then, so the end-to-end delay is quantised to ticks.
 
-Faults: scheduled camera switches (``events``) act from their time on, frame by frame;
+Faults: scheduled camera switches (``events``, and the scenario's ``camera-off`` faults,
+:mod:`fleet.scenario.faults`) act from their time on, frame by frame;
 live :class:`positioning.messages.CameraCommand` messages from the tick ``k`` they arrive
 (the frames captured in ``(t_{k-1}, t_k]`` on);
-during a service outage no frame is taken, pending detections are lost and nothing is
+during a service outage (``outages_s``, and the ``positioning-off`` faults) no frame is taken, pending detections are lost and nothing is
 broadcast.
 
 All randomness comes from one generator per camera seeded from the run seed, drawn in
@@ -29,7 +30,7 @@ from __future__ import annotations
 import math
 
 from fleet.control.unicycle import arc, wrap
-from fleet.scenario import Scenario
+from fleet.scenario import Scenario, faults
 from fleet.sim import streams
 from fleet.wire import keys
 from fleet.wire import messages as m
@@ -37,6 +38,7 @@ from fleet.wire.messages import PoseBroadcast
 from positioning.cameras import Camera, calibrations, layout
 from positioning.fusion import Detection, fuse
 from positioning.messages import CameraCommand, CameraStatus, PositioningStats
+from positioning.spec import CameraEventSpec
 
 EPS_S = 1e-9
 GATE = 5.0  # standard deviations two detections of one marker may differ by
@@ -45,7 +47,7 @@ GATE = 5.0  # standard deviations two detections of one marker may differ by
 class PositioningNode:
     kind = "positioning"
     name = "positioning"
-    subscriptions = (keys.ROBOT_TRUTH, keys.CAMERA_CONTROL)
+    subscriptions = (keys.ROBOT_TRUTH, keys.CAMERA_CONTROL, keys.FAULT)
 
     def __init__(self, s: Scenario, seed: int = 0):
         self.s = s
@@ -56,9 +58,15 @@ class PositioningNode:
         self.calib = calibrations(p, seed)
         self.next_frame = [0] * len(self.cams)
         self.on = [True] * len(self.cams)
-        self.events = sorted(p.events, key=lambda e: e.t_s)
+        sched = faults.schedule(s)
+        off = [(f.start * self.tick_s, f.end * self.tick_s, f.camera) for f in sched.windows("camera-off")]
+        fault_events = [CameraEventSpec(a, cam, False) for a, _, cam in off] + [
+            CameraEventSpec(b, cam, True) for _, b, cam in off
+        ]
+        self.events = sorted((*p.events, *fault_events), key=lambda e: e.t_s)
         self.next_event = 0
-        self.outages = tuple(sorted(p.outages_s))
+        down = [(f.start * self.tick_s, f.end * self.tick_s) for f in sched.windows("positioning-off")]
+        self.outages = tuple(sorted((*p.outages_s, *down)))
         self.every = max(1, int(round(1.0 / (p.rate_hz * self.tick_s))))
         self.sync_tol = p.sync_tolerance_s
         self.feather_m = p.feather * p.overlap_m
@@ -91,6 +99,19 @@ class PositioningNode:
             e = self.events[self.next_event]
             self._switch(e.camera, e.on)
             self.next_event += 1
+
+    def _live_fault(self, cmd: m.FaultCommand, k: int) -> None:
+        """A live camera-off or positioning-off fault (``fleet fault``), from tick ``k`` on."""
+        live = faults.from_command(cmd, k, self.s)
+        if live is None or live[0].kind not in ("camera-off", "positioning-off"):
+            return
+        f = live[0]
+        a, b = f.start * self.tick_s, min(f.end, self.s.ticks + 1) * self.tick_s
+        if f.kind == "positioning-off":
+            self.outages = tuple(sorted((*self.outages, (a, b))))
+        else:
+            new = [CameraEventSpec(a, f.camera, False), CameraEventSpec(b, f.camera, True)]
+            self.events = self.events[: self.next_event] + sorted((*self.events[self.next_event :], *new), key=lambda e: e.t_s)
 
     # ------------------------------------------------------------------ cameras
 
@@ -174,6 +195,8 @@ class PositioningNode:
                 cur[msg.robot_id] = msg
             elif isinstance(msg, CameraCommand):
                 self._switch(msg.camera, msg.on)
+            elif isinstance(msg, m.FaultCommand):
+                self._live_fault(msg, k)
         frames = []
         for ci, cam in enumerate(self.cams):
             while cam.capture_time(self.next_frame[ci]) <= t_k + EPS_S:

@@ -34,7 +34,7 @@ def test_ids_and_ticks_outside_the_run_are_refused_and_change_nothing():
         m.Truth(0, T, 0.05, 9.0, 9.0, 0.0, 0.0, 0.0),
         m.Telemetry(-2, 1, 0.05, *([0.0] * 14), 0, 0.0),
         m.TargetState(-1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
-        m.RadioStats(-1, 0, 0, 0, 0, 0, 0, ()),
+        m.RadioStats(-1, 0, 0, 0, 0, 0, 0, 0, 0, ()),
     ]
     assert rec.observe(bad) == len(bad)
     assert rec.sha256() == before and -1 not in rec.stats
@@ -55,7 +55,7 @@ def test_an_interrupted_runs_summary_keeps_its_fix_ages():
 
 
 def test_the_final_radio_report_wins():
-    a, b, final = (m.RadioStats(0, k, k, 0, 0, 0, 0, ()) for k in (20, 40, -1))
+    a, b, final = (m.RadioStats(0, k, k, 0, 0, 0, 0, 0, 0, ()) for k in (20, 40, -1))
     assert newest_stats(None, a) is a and newest_stats(a, b) is b and newest_stats(b, a) is b
     assert newest_stats(b, final) is final and newest_stats(final, b) is final
     assert np.isfinite(a.sent)

@@ -16,7 +16,11 @@ Definitions (all distances in metres, centre to centre):
   <= radio range) at the last tick;
 * **deviation energy** (Olfati-Saber 2006): E = sum over edges (||q_i - q_j|| - r_d)^2 /
   (|edges| + 1), edges of the proximity graph at the interaction range r';
-* **relative connectivity**: rank(L) / (N - 1) = (N - components) / (N - 1).
+* **relative connectivity**: rank(L) / (N - 1) = (N - components) / (N - 1);
+* **re-forming** (runs with scheduled faults, :mod:`fleet.scenario.faults`): from the end of
+  the last fault (a window's end, a restart's or kill's tick), the time until the robots
+  that run are one component for good (to the run's end), sampled every radio period;
+  NaN if they never are.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ from fleet import plugins
 from fleet.analysis.estimation import estimation_summary
 from fleet.analysis.record import Record
 from fleet.control.unicycle import wrap_array
+from fleet.scenario import faults
 
 FINAL_WINDOW_S = 5.0
 
@@ -59,6 +64,14 @@ def components(q: np.ndarray, range_m: float) -> int:
     pairs = cKDTree(alive).query_pairs(range_m, output_type="ndarray")
     g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     return int(connected_components(g, directed=False)[0])
+
+
+def reform_time_s(comps: list[int], every_s: float) -> float:
+    """Time from the first sample until the components are 1 for good (NaN: not at the end)."""
+    if not comps or comps[-1] != 1:
+        return math.nan
+    split = [i for i, c in enumerate(comps) if c != 1]
+    return 0.0 if not split else (split[-1] + 1) * every_s
 
 
 def deviation_energy(q: np.ndarray, r_i: float, r_d: float) -> float:
@@ -127,6 +140,12 @@ def compute(rec: Record) -> dict[str, float | int | str]:
         "robots_alive_at_end": alive_final,
         "trajectory_sha256": rec.sha256(),
     }
+    if s.faults:
+        k_over = max(f.start if f.kind in faults.INSTANT else min(f.end, len(q) - 1) for f in faults.schedule(s).faults)
+        out["faults_over_s"] = k_over * tick
+        out["flock_reformed_s"] = reform_time_s(
+            [components(q[k], s.radio.range_m) for k in range(k_over, len(q), stride)], stride * tick
+        )
     out.update(radio_summary(rec))
     out.update(estimation_summary(rec))
     plugins.load()
@@ -137,7 +156,8 @@ def compute(rec: Record) -> dict[str, float | int | str]:
 
 def radio_summary(rec: Record) -> dict[str, float | int]:
     st = list(rec.stats.values())
-    tot = {k: sum(getattr(x, k) for x in st) for k in ("sent", "heard", "delivered", "dropped_range", "dropped_loss")}
+    keys = ("sent", "heard", "delivered", "dropped_range", "dropped_loss", "dropped_fault", "forgotten")
+    tot = {k: sum(getattr(x, k) for x in st) for k in keys}
     hist: dict[int, int] = {}
     for x in st:
         for b, c in x.latency_hist_ms:

@@ -9,6 +9,7 @@ from typing import Any
 
 from fleet.analysis import metrics
 from fleet.analysis.record import Record
+from fleet.scenario import faults
 
 
 def summary(
@@ -26,6 +27,9 @@ def summary(
         "duration_s": s.run.duration_s,
     }
     out.update(metrics.compute(rec))
+    if s.faults:  # the schedule, each fault with the tick it acts from
+        sched = faults.schedule(s)
+        out["faults"] = [f"{spec} (tick {f.start})" for f, spec in zip(sched.faults, sched.specs)]
     out["wall_s"] = wall_s
     out["real_time_factor"] = s.run.duration_s / wall_s if wall_s > 0 else math.inf
     out.update(extra or {})

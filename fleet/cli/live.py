@@ -23,12 +23,34 @@ def _send(what: str, msg: Any, args: argparse.Namespace) -> str:
 
 def cmd_impair(args: argparse.Namespace) -> int:
     vals = {k: getattr(args, k) for k in m.IMPAIRMENTS}
+    if args.link is not None:
+        extra = [k for k, v in vals.items() if v is not None and k not in ("loss", "latency_ms")]
+        if extra or (vals["loss"] is None and vals["latency_ms"] is None):
+            raise UsageError("fleet impair --link A-B: give --loss and/or --latency-ms (and nothing else)")
+        a, b = args.link
+        loss, lat = (-1.0 if vals[k] is None else vals[k] for k in ("loss", "latency_ms"))
+        what = f"link {a}-{b}: " + ", ".join(f"{k}={vals[k]:g}" for k in ("loss", "latency_ms") if vals[k] is not None)
+        print(_send(what, m.LinkImpair(a, b, loss, lat), args))
+        return 0
+    if vals["loss"] is not None and vals["loss"] >= 1.0:
+        raise UsageError("fleet impair: --loss must be < 1 for the whole radio (1 only on a --link)")
     if all(v is None for v in vals.values()):
         flags = ", ".join("--" + k.replace("_", "-") for k in m.IMPAIRMENTS)
         raise UsageError(f"fleet impair: nothing to change (give one of {flags})")
     msg = m.Impair(**{k: (-1.0 if v is None else v) for k, v in vals.items()})
     print(_send(", ".join(f"{k}={v:g}" for k, v in vals.items() if v is not None), msg, args))
     return 0
+
+
+def _link(text: str) -> tuple[int, int]:
+    a, _, b = text.partition("-")
+    try:
+        ids = int(a), int(b)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a link is two robot ids, e.g. 3-7; got '{text}'") from None
+    if ids[0] == ids[1] or min(ids) < 0:
+        raise argparse.ArgumentTypeError(f"a link is two different robot ids, e.g. 3-7; got '{text}'")
+    return ids
 
 
 def _tool_command(tool: nodes.Tool) -> Any:
@@ -49,7 +71,8 @@ def _reach(p: argparse.ArgumentParser) -> None:
 
 def register(sub: Any) -> None:
     p = sub.add_parser("impair", help="change the radio of a running fleet, live")
-    p.add_argument("--loss", type=number_arg(0.0, 1.0, hi_open=True), help="long-run loss probability")
+    p.add_argument("--link", type=_link, metavar="A-B", help="only the link between robots A and B, both ways")
+    p.add_argument("--loss", type=number_arg(0.0, 1.0), help="long-run loss probability (< 1, but 1 on a --link)")
     p.add_argument("--burst-len", type=number_arg(1.0), help="mean burst length (1 = Bernoulli)")
     p.add_argument("--latency-ms", type=number_arg(0.0))
     p.add_argument("--jitter-ms", type=number_arg(0.0))

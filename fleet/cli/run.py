@@ -21,7 +21,7 @@ from fleet.recording.sink import RerunSink
 from fleet.recording.tools import NO_DISPLAY, RecorderError, check_url, display_available
 from fleet.runtime import inproc, launcher, multihost
 from fleet.runtime.rundir import new_run_dir
-from fleet.scenario import Scenario
+from fleet.scenario import Scenario, faults
 from fleet.wire.messages import IMPAIRMENTS
 
 NONNEG = number_arg(0.0)
@@ -46,6 +46,15 @@ def add_run_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--latency-ms", type=NONNEG)
     g.add_argument("--jitter-ms", type=NONNEG)
     g.add_argument("--range-m", type=NONNEG)
+    p.add_argument(
+        "--fault",
+        action="append",
+        default=[],
+        metavar="KIND[:WHAT]@WHEN",
+        help="a scheduled fault, added to the scenario's [[faults]] (repeatable): kill:robot-3@10s, "
+        "restart:robot-3@15s, freeze:robot-5@12s-14s, partition:0-9|10-29@30s-40s, link:3-7@10s-20s, "
+        "camera-off:2@20s-25s, positioning-off@20s-25s",
+    )
     r = p.add_argument_group("recording")
     r.add_argument("--no-record", action="store_true", help="do not record to Rerun")
     r.add_argument("--viewer", action="store_true", help="spawn the Rerun viewer live")
@@ -82,7 +91,14 @@ def resolve_scenario(args: argparse.Namespace) -> sc.Scenario:
     if args.duration_s is not None:
         run["duration_s"] = args.duration_s
     radio = {k: getattr(args, k) for k in IMPAIRMENTS if getattr(args, k) is not None}
-    over = {k: v for k, v in (("run", run), ("radio", radio)) if v}
+    over: dict[str, Any] = {k: v for k, v in (("run", run), ("radio", radio)) if v}
+    specs = getattr(args, "fault", None) or []
+    if specs:
+        try:
+            extra = [sc.to_dict(faults.parse(spec)) for spec in specs]
+        except faults.FaultError as exc:
+            raise UsageError(str(exc)) from None
+        over["faults"] = sc.to_dict(s.faults) + extra
     return s.replace(**over) if over else s
 
 
@@ -148,7 +164,14 @@ def _run_inproc(s: sc.Scenario, args: argparse.Namespace) -> int:
 def record_inproc(s: Scenario, seed: int, sink: RerunSink | None) -> tuple[Any, float]:
     """Run in process with ``sink`` observing every tick (and the nodes' final counters)."""
 
+    sched = faults.schedule(s)
+
     def on_tick(k: int, msgs: list[Any]) -> None:
+        for change, spec in sched.changes(k):
+            print(
+                f"t = {k * s.run.tick_s:g} s (tick {k}): fault {'begins' if change == 'start' else 'ends'}: {spec}",
+                file=sys.stderr,
+            )
         if sink is not None:
             sink.observe(k, msgs)
         _check_stop()

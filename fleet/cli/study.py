@@ -1,4 +1,4 @@
-"""``fleet study sampled|robustness|naive-regime|chapter3 --out DIR``: the studies of the
+"""``fleet study sampled|robustness|naive-regime|chapter3|rejoin --out DIR``: the studies of the
 README (:mod:`fleet.lab.studies`), resumable like a sweep, printed as Markdown tables."""
 
 from __future__ import annotations
@@ -13,7 +13,13 @@ from fleet.cli.sweep import progress
 from fleet.lab import studies
 from fleet.lab.sweep import markdown
 
-DEFAULT_SEEDS = {"sampled": [0], "robustness": [0, 1, 2, 3, 4], "naive-regime": [0, 1, 2], "chapter3": [0, 1, 2, 3, 4]}
+DEFAULT_SEEDS = {
+    "sampled": [0],
+    "robustness": [0, 1, 2, 3, 4],
+    "naive-regime": [0, 1, 2],
+    "chapter3": [0, 1, 2, 3, 4],
+    "rejoin": [0, 1, 2, 3, 4],
+}
 
 
 def cmd_study(args: argparse.Namespace) -> int:
@@ -31,6 +37,8 @@ def cmd_study(args: argparse.Namespace) -> int:
         text = markdown(studies.robustness(args.out, **kw)["rows"])
     elif args.study == "chapter3":
         text = markdown(studies.chapter3(args.out, **kw)["rows"])
+    elif args.study == "rejoin":
+        text = markdown(studies.rejoin(args.out, **kw)["rows"])
     else:
         text = markdown(studies.naive_regime(args.out, **kw)["rows"])
     (args.out / "table.md").write_text(text + "\n")
@@ -43,7 +51,9 @@ def register(sub: Any) -> None:
     p = sub.add_parser("study", help="the inner-loop studies of the README (tables from lockstep, seeded runs)")
     p.add_argument("study", choices=sorted(DEFAULT_SEEDS), help="which study")
     p.add_argument("--out", type=Path, required=True, help="study directory (resumed if it holds runs)")
-    p.add_argument("--seeds", type=id_list, help="seeds (default: sampled 0, robustness 0-4, naive-regime 0-2, chapter3 0-4)")
+    p.add_argument(
+        "--seeds", type=id_list, help="seeds (default: sampled 0, robustness 0-4, naive-regime 0-2, chapter3 0-4, rejoin 0-4)"
+    )
     p.add_argument("--jobs", type=int, default=1, help="parallel runs (default 1)")
     p.add_argument("--robots", type=int, help="robots per fleet run (default: the study's)")
     p.add_argument("--duration-s", type=number_arg(0.0, lo_open=True), help="simulated seconds per fleet run")

@@ -13,6 +13,8 @@ one command (``fleet study NAME``) over lockstep, seeded runs, so their tables a
   gain, the body radius and the start density.
 * :func:`chapter3` (Section 3.5): the double-integrator agents' three claims over seeds,
   the estimator under radio loss and latency, and the L1 agents against a PD loop.
+* :func:`rejoin` (faults on a schedule): how long the flock takes to re-form after a
+  partition of two halves and after a robot restarts.
 """
 
 from __future__ import annotations
@@ -329,5 +331,59 @@ def chapter3(
             row["final disagreement (m)"] = max(r["consensus_disagreement_final_m"] for r in runs)
         rows.append(row)
     report = {"seeds": list(seeds), "rows": rows}
+    (out / "study.json").write_text(json.dumps(report, indent=1, default=str) + "\n")
+    return report
+
+
+def _rejoin_faults(robots: int) -> dict[str, list[str]]:
+    half = robots // 2
+    return {
+        "partition of two halves, 10 s": [f"partition:0-{half - 1}|{half}-{robots - 1}@25s-35s"],
+        "robot 5 killed, restarted 10 s later": ["kill:robot-5@25s", "restart:robot-5@35s"],
+    }
+
+
+def rejoin(
+    out: Path,
+    seeds: Sequence[int] = (0, 1, 2, 3, 4),
+    jobs: int = 1,
+    robots: int | None = None,
+    duration_s: float | None = None,
+    progress: Callable[[int, int, float], None] | None = None,
+    ref: str = "ch4-flock-30",
+) -> dict[str, Any]:
+    """Partitions and rejoins: how long the flock takes to be one component again (for good)
+    after a 10 s partition of two halves, and after a robot killed for 10 s restarts
+    (``flock_reformed_s`` of :func:`fleet.analysis.metrics.compute`), from 25-35 s of the run."""
+    from fleet.scenario import faults
+
+    n = robots or sc.load(ref).run.robots
+    base_over = _fleet_over(robots, duration_s)
+    jobs_list = []
+    cases = _rejoin_faults(n)
+    for label, specs in cases.items():
+        over = sc.merge(base_over, {"faults": [sc.to_dict(faults.parse(x)) for x in specs]})
+        sc.load(ref).replace(**over)  # a one-line error before any run
+        jobs_list += [(json.dumps([label, seed]), over, seed) for seed in seeds]
+    got = sw.run_all(ref, jobs_list, out, jobs, progress)
+    rows = []
+    for label, specs in cases.items():
+        runs = [got[json.dumps([label, seed])] for seed in seeds]
+        t = [r["flock_reformed_s"] for r in runs]
+        ok = [x for x in t if x is not None and math.isfinite(x)]
+        rows.append(
+            {
+                "fault": label,
+                "faults": " ".join(f"`{x}`" for x in specs).replace("|", "\\|"),  # a Markdown table cell
+                "seeds": len(runs),
+                "re-formed after, median (s)": float(np.median(ok)) if ok else math.nan,
+                "max (s)": max(ok) if ok else math.nan,
+                "never": len(t) - len(ok),
+                "contacts": sum(r["collisions_robot_robot"] + r["collisions_robot_target"] for r in runs),
+                "min robot distance (m)": min(r["min_robot_distance_m"] for r in runs),
+                "final components": max(r["final_components"] for r in runs),
+            }
+        )
+    report = {"scenario": ref, "seeds": list(seeds), "rows": rows, "per_seed": {k: v for k, v in got.items()}}
     (out / "study.json").write_text(json.dumps(report, indent=1, default=str) + "\n")
     return report

@@ -24,8 +24,8 @@ import numpy as np
 
 from fleet.control import guidance, inner, kanayama
 from fleet.control.unicycle import arc, wrap
-from fleet.nodes import Kind, register, vehicle_count
-from fleet.scenario import ChannelSpec, Scenario
+from fleet.nodes import Kind, Tool, register, vehicle_count
+from fleet.scenario import ChannelSpec, Scenario, faults
 from fleet.sim import cells, estimation, radio, streams
 from fleet.sim.plant import Channel, Disturbance, Plant, PlantState
 from fleet.wire import keys
@@ -160,9 +160,10 @@ class RobotNode:
         self.pending: list[tuple[int, int, int, m.SimState]] = []  # (due tick, src, seq, msg)
         self.neighbours: dict[int, _Neighbour] = {}
         self.target: m.TargetState | None = None
-        self.counts = dict(sent=0, heard=0, delivered=0, dropped_range=0, dropped_loss=0)
+        self.counts = dict(sent=0, heard=0, delivered=0, dropped_range=0, dropped_loss=0, dropped_fault=0, forgotten=0)
+        self.faults = faults.schedule(s)
         self.latency_hist: dict[int, int] = {}
-        self.subscriptions = (keys.ROBOT_SIM, keys.TARGET, keys.POSES, keys.IMPAIR)
+        self.subscriptions = (keys.ROBOT_SIM, keys.TARGET, keys.POSES, keys.IMPAIR, keys.IMPAIR_LINK, keys.FAULT)
         # the spatial cells it listens to (fleet.sim.cells): the area in force for the messages
         # published during tick j is _listen[j]; None: it hears the whole fleet
         rs = s.radio
@@ -190,6 +191,9 @@ class RobotNode:
             area = self._listen.get(msg.tick - 1)  # msg.tick: the tick after its publication
             if area is not None and cells.cell_of(msg.emu_x, msg.emu_y, self.s.radio.cell_m) not in area:
                 return
+        if self.faults.blocked(msg.robot_id, self.id, msg.tick - 1):  # sent during a partition or link fault
+            self.counts["dropped_fault"] += 1
+            return
         self.counts["heard"] += 1
         d = math.hypot(msg.emu_x - self.truth.x, msg.emu_y - self.truth.y)
         bad = self.link_bad.get(msg.robot_id, False)
@@ -216,6 +220,19 @@ class RobotNode:
     def tick(self, k: int, inbox: list[m.Message]) -> list[m.Message]:
         s = self.s
         t0 = k * s.run.tick_s
+        for msg in inbox:  # live faults (fleet fault) act from this tick, even on a dead robot
+            if isinstance(msg, m.FaultCommand) and (live := faults.from_command(msg, k, s)) is not None:
+                self.faults = self.faults.plus(*live)
+        if self.faults.restarts(self.id, k):
+            self._restart(k)
+        down = self.faults.robot_down(self.id, k)
+        if down is not None:  # killed or frozen: no tick runs, nothing is heard or sent
+            if down == "killed":
+                self.pending.clear()
+                self.neighbours.clear()
+            if self._listen is not None:  # where it stands: the area the host listens to
+                self._follow(k)
+            return []
         for msg in inbox:
             if isinstance(msg, m.SimState):
                 self._hear(k, msg)
@@ -225,10 +242,13 @@ class RobotNode:
                 self.est = estimation.apply_fixes(self.est, msg, self.id, self.est_p)
             elif isinstance(msg, m.Impair):
                 self.radio = self.radio.updated(msg)
+            elif isinstance(msg, m.LinkImpair):
+                self.radio = self.radio.with_link(msg.a, msg.b, msg.loss, msg.latency_ms)
         self._deliver_due(k)
         timeout = s.radio.neighbour_timeout_s
         for rid in [r for r, n in self.neighbours.items() if t0 - n.t > timeout]:
             del self.neighbours[rid]
+            self.counts["forgotten"] += 1
         # neighbours' simulators (and the target) are extrapolated at constant velocity from
         # their stamps; the flocking law runs every `guidance_every` onboard steps
         nb = [(n.x, n.y, n.v * math.cos(n.theta), n.v * math.sin(n.theta), n.t) for _, n in sorted(self.neighbours.items())]
@@ -296,6 +316,8 @@ class RobotNode:
             c["delivered"],
             c["dropped_range"],
             c["dropped_loss"],
+            c["dropped_fault"],
+            c["forgotten"],
             tuple(sorted(self.latency_hist.items())),
         )
 
@@ -331,8 +353,41 @@ class RobotNode:
         if not self.cascade:
             self.sim = (self.est.x, self.est.y, self.est.th)
 
+    def _restart(self, k: int) -> None:
+        """A fresh process at tick ``k`` (``restart`` fault): estimate and simulator start at
+        the robot's true pose, at rest; its radio counters (the emulated hardware's) go on."""
+        tr = self.truth
+        # kept: the counters, the faults, and the listening areas (the robot has not moved)
+        kept = self.counts, self.latency_hist, self.faults, self.area, self._listen
+        self.__init__(self.s, self.id, self.seed, (tr.x, tr.y, tr.theta))  # type: ignore[misc]
+        self.counts, self.latency_hist, self.faults, self.area, self._listen = kept
+        self.est = estimation.init(k * self.s.run.tick_s, tr.x, tr.y, tr.theta, self.est_p)
+
     def finish(self) -> list[m.Message]:
         return [self.stats(-1)]
+
+
+def _fault_spec(text: str) -> Any:
+    import argparse
+
+    try:
+        return faults.parse_live(text)
+    except faults.FaultError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _fault_arguments(p: Any) -> None:
+    p.add_argument("fault", type=_fault_spec, help="KIND[:WHAT] as for --fault, without its time (e.g. kill:robot-3)")
+    p.add_argument("--for-s", type=float, default=-1.0, help="how long a windowed fault lasts (default: to the end)")
+
+
+def _fault_message(args: Any) -> m.FaultCommand:
+    return faults.command(args.fault, args.for_s)
+
+
+def _fault_describe(args: Any) -> str:
+    spec = faults.describe(args.fault).split("@")[0]
+    return spec + (f" for {args.for_s:g} s" if args.for_s > 0 else "")
 
 
 NODE_ID0 = 2  # robot i is node 2 + i (0 the target, 1 the positioning service)
@@ -349,5 +404,14 @@ register(
         vehicle=True,
         start=initial_poses,
         facts=plant_facts,
+        tools=(
+            Tool(
+                "fault",
+                "inject a fault into a running fleet, live: fleet fault kill:robot-3, fleet fault partition:0-9|10-29 --for-s 10",
+                _fault_arguments,
+                _fault_message,
+                _fault_describe,
+            ),
+        ),
     )
 )

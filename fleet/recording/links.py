@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from fleet.scenario import Scenario
+from fleet.scenario import Scenario, faults
 from fleet.sim import cells, radio
 from fleet.wire import messages as m
 
@@ -32,6 +32,7 @@ class LinkReplay:
         self.totals = np.zeros((n, 4), dtype=np.int64)  # per receiver: heard, delivered, dropped_range, dropped_loss
         self.cell_m, self.margin_m = r.cell_m, r.cell_margin_m
         self.areas: dict[int, cells.Area] = {}  # receiver -> its area for the states published now
+        self.faults = faults.schedule(s)
 
     def follow(self, recv: dict[int, tuple[float, float]]) -> None:
         """End of a tick: every receiver's area for the next tick's states (``recv``: the
@@ -61,6 +62,8 @@ class LinkReplay:
             of = [index.setdefault(cells.cell_of(x.emu_x, x.emu_y, self.cell_m), len(index)) for x in sims]
             held = np.array([[c in self.areas[int(i)].cells for c in index] for i in rid], dtype=bool)  # receiver x cell
             other &= held[:, of].T
+        if self.faults.faults:  # sent during a partition or link fault: never reaches the receiver
+            other &= ~np.array([[self.faults.blocked(x.robot_id, int(i), x.tick - 1) for i in rid] for x in sims], dtype=bool)
         inr = (d <= p.range_m) & other
         for a, b in np.argwhere(other & (np.abs(d - p.range_m) <= 1e-9 * max(1.0, p.range_m))):
             d[a, b] = math.hypot(sims[a].emu_x - rxy[b, 0], sims[a].emu_y - rxy[b, 1])

@@ -21,7 +21,7 @@ robot; robot ``i`` is instance ``i`` of each batch. Entities:
   components and relative connectivity of the radio-range graph, deviation energy;
 * ``network/...`` cumulative sent / heard / delivered / dropped by cause and latency
   percentiles (from the robots' RadioStats), and per radio period what the links did;
-* ``events`` text log: contacts, radio impairments, camera switches, robots that stop
+* ``events`` text log: contacts, radio impairments, scheduled faults, camera switches, robots that stop
   reporting;
 * ``robots/<i>`` static facts of robot i (colour, start pose, drawn plant channels);
 * ``scenario``, ``run`` and ``record/...``: the record layer that makes the file a
@@ -65,7 +65,8 @@ from fleet.recording.links import LinkReplay
 from fleet.recording.record_layer import RecordLayer
 from fleet.recording.style import blueprint
 from fleet.recording.tools import RecorderError, check_url, finalize, quiet_stderr, start_viewer
-from fleet.scenario import Scenario
+from fleet.scenario import Scenario, faults
+from fleet.wire.messages import FaultCommand, LinkImpair
 
 TIMELINE = "sim_time"
 TRAIL_EVERY_S = 1.0  # sim time between redraws of the trails
@@ -133,6 +134,7 @@ class RerunSink:
         self.t0_wall = time.perf_counter()
         self._record = RecordLayer(rr, self.rec)
         self._frame = FleetFrame(s)
+        self._faults = faults.schedule(s)
         self._views = views.Views(rr, self.rec, s)
         self._kind_views = views.kind_views(rr, self.rec, s)
         self._radio = LinkReplay(s, self.seed)
@@ -216,7 +218,13 @@ class RerunSink:
         self._record.tick(msgs)
         frame, vw = self._frame, self._views
         news = frame.update(msgs)
-        events: list[str] = []
+        for msg in msgs:  # a live fault, forwarded now: the nodes apply it from the next tick
+            if isinstance(msg, FaultCommand) and (live := faults.from_command(msg, k1, self.s)) is not None:
+                self._faults = self._faults.plus(*live)
+                self._radio.faults = self._faults
+            elif isinstance(msg, LinkImpair):
+                self._radio.p = self._radio.p.with_link(msg.a, msg.b, msg.loss, msg.latency_ms)
+        events: list[str] = [views.fault_event(*c) for c in self._faults.changes(k)]
         for mask, service_on in news.cameras:
             events.append(views.camera_event(mask, service_on, len(vw.cameras)))
             vw.cameras_on(mask)

@@ -30,7 +30,7 @@ ROBOT_SERIES = (  # entity and its per-robot series (robot i is instance i, then
     ("per_robot/sigma_hat", ("sigma_hat_v", "sigma_hat_w")),
     ("per_robot/neighbours", ("neighbours",)),
 )
-NETWORK_TOTALS = ("sent", "heard", "delivered", "dropped_range", "dropped_loss")
+NETWORK_TOTALS = ("sent", "heard", "delivered", "dropped_range", "dropped_loss", "dropped_fault", "forgotten")
 PERIOD_COUNTS = ("heard", "delivered", "dropped_range", "dropped_loss")  # LinkReplay.hear's counts
 LATENCY_PERCENTILES = (50, 90, 99)
 MIN_DISTANCES = ("robot-robot", "robot-target", "simulator-simulator")  # FleetFrame.proximity's order
@@ -279,6 +279,11 @@ def alive_event(i: int, back: bool) -> str:
 
 def contact_event(new: Iterable[Pair]) -> str:
     return "contact: " + ", ".join(f"robot {a} - {'target' if b < 0 else f'robot {b}'}" for a, b in new)
+
+
+def fault_event(change: str, spec: str) -> str:
+    """A scheduled fault that begins or ends (:meth:`fleet.scenario.faults.Schedule.changes`)."""
+    return f"fault {'begins' if change == 'start' else 'ends'}: {spec}"
 
 
 def impair_event(imp: m.Impair) -> str:

@@ -20,6 +20,7 @@ from fleet.runtime.outcome import Outcome
 from fleet.runtime.progress import Progress
 from fleet.runtime.supervisor import SUPERVISE_S, Supervisor
 from fleet.runtime.transport import Bus
+from fleet.scenario import faults
 from fleet.wire.runtime import Done, Tick
 
 STALL_S = 120.0  # lockstep: no tick completed for this long means something is wrong: stop
@@ -53,6 +54,33 @@ class ClockDriver:
         self.requests = requests
         self.sup, self.progress, self.out = sup, progress, out
         self.truth_tick = truth_tick
+        self.faults = faults.schedule(s)
+        self.faults_said = -1  # fault changes are said up to this tick
+
+    def fault_note(self, k: int) -> str:
+        """Say the scheduled faults that began or ended up to tick ``k``; the ones in force."""
+        if not self.faults.faults:
+            return ""
+        for j in range(self.faults_said + 1, k + 1):
+            for change, spec in self.faults.changes(j):
+                say(f"\nt = {j * self.s.run.tick_s:g} s (tick {j}): fault {'begins' if change == 'start' else 'ends'}: {spec}")
+        self.faults_said = max(self.faults_said, k)
+        return ", ".join(self.faults.active_specs(k))
+
+    def kill_scheduled(self, ls: Lockstep, k: int) -> None:
+        """Lockstep: before tick ``k`` goes out, SIGKILL the process of every robot the fault
+        schedule kills at ``k`` for good (no restart follows: a restart needs the node's
+        state, so such a kill stays inside the node) and stop waiting for it. Its node
+        would publish nothing from ``k`` on anyway, so the run is the in-process one."""
+        for f in self.faults.windows("kill"):
+            if f.start != k or any(r.robot == f.robot for r in self.faults.windows("restart")):
+                continue
+            for c in self.sup.children:
+                if c.vehicle and c.index == f.robot and c.popen is not None and not c.crashed and c.in_barrier:
+                    c.popen.kill()
+                    c.popen.wait()
+                    self.sup.crash(c, f"killed by the fault schedule at tick {k}")
+                    ls.members.discard(c.nid)
 
     # -------------------------------------------------------------- lockstep
 
@@ -105,9 +133,16 @@ class ClockDriver:
                 if step is not None:
                     if step.tick.final:
                         out.t_end = time.monotonic()
+                    else:
+                        self.kill_scheduled(ls, step.tick.tick)
                     self.publish_step(step)
             self.progress.update(
-                ls.completed * self.s.run.tick_s, now - out.t_first, sup.live_robots(), self.s.run.robots, ls.published
+                ls.completed * self.s.run.tick_s,
+                now - out.t_first,
+                sup.live_robots(),
+                self.s.run.robots,
+                ls.published,
+                note=self.fault_note(ls.completed),
             )
         self.progress.update(
             ls.completed * self.s.run.tick_s,
@@ -164,10 +199,19 @@ class ClockDriver:
                 deadline = now + COLLECT_TIMEOUT_S
             if deadline is not None and now > deadline:
                 break
-            robots = [self.truth_tick.get(c.index, 0) for c in barrier if c.vehicle]
+            # the slowest robot that runs (a killed or frozen one publishes no truth)
+            k_up = max(k_now, 0)
+            robots = [
+                self.truth_tick.get(c.index, 0) for c in barrier if c.vehicle and self.faults.robot_down(c.index, k_up) is None
+            ]
             sim_s = min(robots, default=0) * self.s.run.tick_s
             self.progress.update(
-                sim_s, time.time() - epoch, sup.live_robots(), self.s.run.robots, sum(self.bus.received.values())
+                sim_s,
+                time.time() - epoch,
+                sup.live_robots(),
+                self.s.run.robots,
+                sum(self.bus.received.values()),
+                note=self.fault_note(int(round(sim_s / self.s.run.tick_s))),
             )
         # the run lasts at least until its last tick's period is over
         out.t_end = max(time.monotonic(), out.t_first + rt.due(self.s.ticks) - epoch)

@@ -24,7 +24,8 @@ class Progress:
         self.last_t = time.monotonic()
         self.shown = False
 
-    def update(self, sim_s: float, wall_s: float, robots: int, of: int, msgs: int, force: bool = False) -> None:
+    def update(self, sim_s: float, wall_s: float, robots: int, of: int, msgs: int, force: bool = False, note: str = "") -> None:
+        """``note``: said at the end of the line (the faults in force)."""
         now = time.monotonic()
         if not force and now - self.last < PROGRESS_S:
             return
@@ -35,6 +36,8 @@ class Progress:
         self.last, self.last_t, self.last_msgs = now, now, msgs
         rtf = sim_s / wall_s if wall_s > 0 else 0.0
         line = f"t {sim_s:7.2f}/{self.total_s:g} s  RTF {rtf:5.2f}  robots {robots}/{of}  {rate:8.0f} msg/s"
+        if note:
+            line += f"  faults: {note}"
         try:
             if self.tty:
                 self.stream.write("\r" + line + "\x1b[K")

@@ -29,12 +29,14 @@ from fleet import plugins
 from fleet.control import guidance, inner, l1
 from fleet.control.kanayama import KanayamaParams
 from fleet.control.l1 import L1Params
+from fleet.scenario import faults
 from fleet.scenario.schema import (  # noqa: F401 (the tables' types are the package's API)
     ArenaSpec,
     ChannelSpec,
     DesignSpec,
     DisturbanceSpec,
     EstimatorSpec,
+    FaultSpec,
     FlockingSpec,
     InnerSpec,
     LinkSpec,
@@ -66,6 +68,7 @@ class Scenario:
     radio: RadioSpec = RadioSpec()
     estimator: EstimatorSpec = EstimatorSpec()
     design: DesignSpec = DesignSpec()
+    faults: tuple[FaultSpec, ...] = ()  # [[faults]]: scheduled faults (fleet.scenario.faults)
     # the registered sections' tables, by name (default: each section's own defaults)
     sections: tuple[tuple[str, Any], ...] = dataclasses.field(default_factory=lambda: _default_sections())
 
@@ -294,7 +297,11 @@ def validate(s: Scenario) -> None:
     _require(rad.period_s >= r.tick_s, "radio.period_s must be at least run.tick_s")
     _require(0 <= rad.loss < 1, f"radio.loss must be in [0, 1), got {rad.loss}")
     _require(rad.burst_len >= 1, f"radio.burst_len must be >= 1, got {rad.burst_len}")
-    _require(rad.burst_len == 1 or rad.loss * rad.burst_len < 1, "radio: with burst losses need loss * burst_len < 1")
+    # Gilbert-Elliott: P(good->bad) = loss / (L (1 - loss)) is a probability iff loss <= L / (1 + L)
+    _require(
+        rad.burst_len == 1 or rad.loss <= rad.burst_len / (1 + rad.burst_len),
+        f"radio: with burst losses need loss <= burst_len / (1 + burst_len), got loss {rad.loss:g}, burst_len {rad.burst_len:g}",
+    )
     _require(rad.latency_ms >= 0 and rad.jitter_ms >= 0, "radio latency and jitter must be >= 0")
     _require(rad.cell_m >= 0, f"radio.cell_m must be >= 0 (0: no cells), got {rad.cell_m}")
     _require(rad.cell_margin_m > 0, f"radio.cell_margin_m must be > 0, got {rad.cell_margin_m}")
@@ -306,6 +313,10 @@ def validate(s: Scenario) -> None:
             check(value)
         if _SECTIONS[name].check is not None:
             _SECTIONS[name].check(s)
+    try:
+        faults.schedule(s)
+    except faults.FaultError as exc:
+        raise ScenarioError(str(exc)) from None
     e = s.estimator
     _require(0 < e.pos_gain <= 1 and 0 < e.heading_gain <= 1, "estimator gains must be in (0, 1]")
     _require(s.design.d_e_m > 0, "design.d_e_m must be > 0")

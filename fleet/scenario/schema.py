@@ -158,6 +158,20 @@ class RadioSpec:
 
 
 @dataclass(frozen=True)
+class FaultSpec:
+    """A scheduled fault, one ``[[faults]]`` table (:mod:`fleet.scenario.faults`): ``kind``
+    one of kill, restart, freeze, partition, link, camera-off, positioning-off."""
+
+    kind: str = ""
+    start_s: float = 0.0
+    end_s: float = -1.0  # < 0: an instant (kill, restart), or until the run's end
+    robot: int = -1  # kill, restart, freeze
+    camera: int = -1  # camera-off (-1: every camera)
+    link: tuple[int, ...] = ()  # link: the two robots
+    groups: tuple[str, ...] = ()  # partition: robot id lists, e.g. ["0-9", "10-29"]
+
+
+@dataclass(frozen=True)
 class EstimatorSpec:
     pos_gain: float = 0.3  # fraction of a fix's innovation applied
     heading_gain: float = 0.3

@@ -76,6 +76,14 @@ class RadioParams:
         new = {k: v for k in IMPAIRMENTS if (v := getattr(change, k)) >= 0}
         return replace(self, **new)
 
+    def with_link(self, a: int, b: int, loss: float, latency_ms: float) -> "RadioParams":
+        """A live override of the link between robots ``a`` and ``b``, both ways (it goes
+        first; a negative value: the radio's own); ignored if out of range."""
+        if not (loss <= 1.0 and latency_ms <= 600_000.0):
+            return self
+        rest = tuple(ln for ln in self.links if {ln.src, ln.dst} != {a, b})
+        return replace(self, links=(Link(a, b, loss, latency_ms), Link(b, a, loss, latency_ms), *rest))
+
 
 class Verdict(NamedTuple):
     delivered: bool
@@ -91,7 +99,8 @@ def decide(p: RadioParams, seed: int, src: int, dst: int, seq: int, distance_m: 
     loss, latency_ms = p.loss, p.latency_ms
     for ln in p.links:
         if ln.src in (-1, src) and ln.dst in (-1, dst):
-            loss, latency_ms = ln.loss, ln.latency_ms
+            loss = ln.loss if ln.loss >= 0.0 else loss
+            latency_ms = ln.latency_ms if ln.latency_ms >= 0.0 else latency_ms
             break
     u = uniform(seed, streams.RADIO_LOSS, src, dst, seq)
     if p.burst_len <= 1.0 or loss <= 0.0:

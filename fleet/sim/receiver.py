@@ -33,7 +33,7 @@ class Receiver:
         self.params = radio.RadioParams.of(spec)
         self.link_bad: dict[int, bool] = {}
         self.pending: list[tuple[int, int, int, Any]] = []  # (due tick, src, seq, msg)
-        self.counts = dict(sent=0, heard=0, delivered=0, dropped_range=0, dropped_loss=0)
+        self.counts = dict(sent=0, heard=0, delivered=0, dropped_range=0, dropped_loss=0, dropped_fault=0, forgotten=0)
         self.latency_hist: dict[int, int] = {}
         rs = spec
         self.area = cells.area(x, y, rs.range_m, rs.cell_margin_m, rs.cell_m) if rs.cell_m > 0 else None
@@ -95,5 +95,7 @@ class Receiver:
             c["delivered"],
             c["dropped_range"],
             c["dropped_loss"],
+            c["dropped_fault"],
+            c["forgotten"],
             tuple(sorted(self.latency_hist.items())),
         )

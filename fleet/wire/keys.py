@@ -27,6 +27,8 @@ IMPAIR = "control/impair"
 # estimate (spatial, like a robot's simulator state), and the agent's telemetry
 AGENT_STATE = "agent/{robot_id}/state"
 AGENT_TELEMETRY = "agent/{robot_id}/telemetry"
+FAULT = "control/fault"
+IMPAIR_LINK = "control/impair-link"
 
 
 def pattern(template: str) -> str:

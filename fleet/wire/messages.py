@@ -22,7 +22,8 @@ from typing import Any, ClassVar
 
 from fleet.wire import keys
 
-VERSION = 3  # 2: manifests name the spatial cell; 3: node reports count drops by cause
+VERSION = 4  # 2: manifests name the spatial cell; 3: node reports count drops by cause; 4: radio stats
+# count fault drops and forgotten neighbours
 
 
 class DecodeError(ValueError):
@@ -235,6 +236,8 @@ class RadioStats:
     delivered: int
     dropped_range: int
     dropped_loss: int
+    dropped_fault: int  # sent while a partition or link fault held (fleet.scenario.faults)
+    forgotten: int  # neighbours forgotten: no state newer than radio.neighbour_timeout_s
     latency_hist_ms: tuple[tuple[int, int], ...]  # (bin ms, count), sparse
 
 
@@ -253,6 +256,39 @@ class Impair:
 
 
 IMPAIRMENTS = tuple(f.name for f in dataclasses.fields(Impair))  # the radio settings a live change may set
+
+
+@register
+@dataclass(frozen=True)
+class LinkImpair:
+    """Live override of the radio link between robots ``a`` and ``b``, both ways
+    (``fleet impair --link A-B``); a negative value: the radio's own setting."""
+
+    TYPE: ClassVar[int] = 9
+    TOPIC: ClassVar[str] = keys.IMPAIR_LINK
+    a: int
+    b: int
+    loss: float = -1.0
+    latency_ms: float = -1.0
+
+
+@register
+@dataclass(frozen=True)
+class FaultCommand:
+    """A live fault (``fleet fault``), in force from the tick it arrives for ``duration_s``
+    (< 0: to the end; kill and restart are instants). ``kind`` indexes
+    :data:`fleet.scenario.faults.KINDS`; ``groups``: (robot id, group) of a partition. A node
+    ignores a command that names no fault of its run."""
+
+    TYPE: ClassVar[int] = 8
+    TOPIC: ClassVar[str] = keys.FAULT
+    kind: int
+    robot: int = -1
+    camera: int = -1
+    link_a: int = -1
+    link_b: int = -1
+    duration_s: float = -1.0
+    groups: tuple[tuple[int, int], ...] = ()
 
 
 # one pose of a PoseBroadcast: (robot_id, capture_t_s, x, y, theta, sigma_pos_m,

@@ -1,5 +1,5 @@
-"""Messages of the positioning service (type ids 21-29; 20, the pose broadcast every
-robot reads, is :class:`fleet.wire.messages.PoseBroadcast`).
+"""Messages of the positioning service (type ids 21-29; the fixes every robot reads
+are :class:`fleet.wire.messages.PoseFix`).
 
 Importing this module registers them with :mod:`fleet.wire.messages`.
 """

@@ -8,8 +8,9 @@ is on detects each vehicle in its tile with its detection probability, sees it t
 its own calibration error, adds the position and heading noise of that spot of the image
 (:mod:`positioning.cameras`) and, rarely, reads another vehicle's marker. The detection reaches the fusion center
 ``latency_s`` after capture. At ``rate_hz`` the fusion center merges, per vehicle, the
-newest detections of overlapping cameras (:func:`positioning.fusion.fuse`) and broadcasts
-every vehicle seen since its previous broadcast, each pose stamped with its capture time.
+newest detections of overlapping cameras (:func:`positioning.fusion.fuse`) and sends each
+vehicle seen since its previous broadcast its fix (:class:`fleet.wire.messages.PoseFix`) on
+that vehicle's own key, stamped with its capture time: a robot decodes its own fixes only.
 What the node returns from tick ``k`` arrives at ``t_{k+1}``; a detection is broadcast
 at the first tick it is ready by then, so the end-to-end delay is quantised to ticks.
 
@@ -33,7 +34,7 @@ from fleet.scenario import Scenario
 from fleet.sim import streams
 from fleet.wire import keys
 from fleet.wire import messages as m
-from fleet.wire.messages import PoseBroadcast
+from fleet.wire.messages import PoseFix
 from positioning.cameras import Camera, calibrations, layout
 from positioning.fusion import Detection, fuse
 from positioning.messages import CameraCommand, CameraStatus, PositioningStats
@@ -145,7 +146,7 @@ class PositioningNode:
 
     # ------------------------------------------------------------------ fusion center
 
-    def _broadcast(self, k1: int, t_out: float) -> PoseBroadcast:
+    def _broadcast(self, k1: int, t_out: float) -> list[PoseFix]:
         ready = [d for d in self.pending if d.ready_t <= t_out + EPS_S]
         self.pending = [d for d in self.pending if d.ready_t > t_out + EPS_S]
         by_id: dict[int, list[Detection]] = {}
@@ -159,10 +160,10 @@ class PositioningNode:
             f, conflict = fuse(group, self.last_xy.get(rid), GATE, self.tolerance_m, self.feather_m)
             self.counts["conflicts"] += conflict
             self.last_xy[rid] = (f.x, f.y)
-            poses.append((rid, f.capture_t, f.x, f.y, f.theta, f.sigma_pos, f.sigma_theta, f.cameras))
+            poses.append(PoseFix(rid, k1, t_out, f.capture_t, f.x, f.y, f.theta, f.sigma_pos, f.sigma_theta, f.cameras))
         self.counts["broadcasts"] += 1
         self.counts["poses_sent"] += len(poses)
-        return PoseBroadcast(k1, t_out, tuple(poses))
+        return poses
 
     # ------------------------------------------------------------------ node
 
@@ -198,7 +199,7 @@ class PositioningNode:
             self.status = status
             out.append(CameraStatus(k1, t_out, status[0], status[1]))
         if k % self.every == 0 and not self.down(t_out):
-            out.append(self._broadcast(k1, t_out))
+            out.extend(self._broadcast(k1, t_out))
         return out
 
     def stats(self, k: int) -> PositioningStats:

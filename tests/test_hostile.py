@@ -85,7 +85,7 @@ def test_out_of_run_ids_and_ticks_are_refused():
     assert "node id" in limits.check(rt.Done(99, 1, False, ()), LIM)
     assert "manifest record" in limits.check(rt.Tick(1, False, 0.0, 1.0, ((250, -1, -1, 1),)), LIM)
     assert "manifest record" in limits.check(rt.Tick(1, False, 0.0, 1.0, ((m.SimState.TYPE, 77, -1, 1),)), LIM)
-    assert "pose" in limits.check(m.PoseBroadcast(1, 0.0, ((42, 0.0, 0, 0, 0, 0, 0, 1),)), LIM)
+    assert "robot id" in limits.check(m.PoseFix(42, 1, 0.0, 0.0, 0, 0, 0, 0, 0, 1), LIM)
 
 
 def test_drop_logs_are_rate_limited(caplog):

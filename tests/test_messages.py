@@ -8,7 +8,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fleet.wire import messages as m
-from fleet.wire.messages import PoseBroadcast
 
 F = st.floats(allow_nan=False, allow_infinity=False, width=64)
 INT = st.integers(-(2**62), 2**62)
@@ -38,7 +37,7 @@ def _strategy(cls):
     return st.builds(cls, **args)
 
 
-ALL = [m.SimState, m.Truth, m.Telemetry, m.TargetState, PoseBroadcast, m.RadioStats, m.Impair]
+ALL = [m.SimState, m.Truth, m.Telemetry, m.TargetState, m.PoseFix, m.RadioStats, m.Impair]
 
 
 @pytest.mark.parametrize("cls", ALL)

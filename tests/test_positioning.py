@@ -12,7 +12,7 @@ from fleet import scenario as sc
 from fleet.analysis.estimation import estimation_summary
 from fleet.analysis.record import Record
 from fleet.wire import messages as m
-from fleet.wire.messages import PoseBroadcast
+from fleet.wire.messages import PoseFix
 from positioning.cameras import fov_rad, layout
 from positioning.messages import CameraCommand, CameraStatus, PositioningStats
 from positioning.service import PositioningNode
@@ -55,9 +55,9 @@ def poses_of(out: list) -> dict[int, list[tuple]]:
     """robot id -> [(arrival t_s, pose record), ...]"""
     got: dict[int, list[tuple]] = {}
     for msg in out:
-        if isinstance(msg, PoseBroadcast):
-            for p in msg.poses:
-                got.setdefault(p[0], []).append((msg.t_s, p))
+        if isinstance(msg, PoseFix):
+            p = (msg.robot_id, msg.capture_t_s, msg.x, msg.y, msg.theta, msg.sigma_pos_m, msg.sigma_theta_rad, msg.cameras)
+            got.setdefault(msg.robot_id, []).append((msg.t_s, p))
     return got
 
 
@@ -227,7 +227,7 @@ def test_scheduled_camera_switch_and_service_outage():
     assert seam_masks == {0b10}  # camera 1 alone while camera 0 is off
     for i in range(3):  # the whole service stopped: nothing captured, nothing sent
         assert not any(3.0 <= p[1] < 3.5 for _, p in got[i])
-    assert not any(isinstance(x, PoseBroadcast) and 3.0 <= x.t_s < 3.5 for x in out)
+    assert not any(isinstance(x, PoseFix) and 3.0 <= x.t_s < 3.5 for x in out)
     status = [(round(x.t_s, 6), x.on_mask, x.service_on) for x in out if isinstance(x, CameraStatus)]
     # sent with the tick after the change (what a node returns from tick k carries t_{k+1})
     assert status == [
@@ -269,7 +269,7 @@ def test_the_service_is_a_pure_function_of_its_inbox():
     b = [m.encode(x) for x in run_static(s, poses, ticks=80, seed=3)]
     c = [m.encode(x) for x in run_static(s, poses, ticks=80, seed=4)]
     assert a == b and a != c
-    msg = next(x for x in run_static(s, poses, ticks=5) if isinstance(x, PoseBroadcast) and x.poses)
+    msg = next(x for x in run_static(s, poses, ticks=5) if isinstance(x, PoseFix))
     assert m.decode(m.encode(msg)) == msg and m.check_sender(m.topic_of(msg), msg)
 
 

@@ -14,7 +14,7 @@ from fleet.nodes import canonical
 from fleet.runtime import inproc
 from fleet.sim import estimation as est
 from fleet.wire import messages as m
-from fleet.wire.messages import PoseBroadcast
+from fleet.wire.messages import PoseFix
 from positioning.cameras import calibrations
 from positioning.service import PositioningNode
 from positioning.spec import CameraEventSpec, CameraModelSpec, FilterSpec, OdometrySpec, PositioningSpec
@@ -55,12 +55,11 @@ def drive(s: sc.Scenario, starts, speeds, seconds: float, p: est.EstimatorParams
             truth[i] = (x, y, th)
             inbox.append(m.Truth(i, k + 1, (k + 1) * tick, x, y, th, v, w))
         for msg in out:  # delivered at tick k + 1, before that tick's steps: here, after them
-            if isinstance(msg, PoseBroadcast):
-                for i in range(n):
-                    f = msg.pose_of(i)
-                    if f is not None and f[1] > ests[i].last_fix_t:
-                        masks[i].append(f[7])
-                    ests[i] = est.apply_fixes(ests[i], msg, i, p)
+            if isinstance(msg, PoseFix):
+                i = msg.robot_id
+                if msg.capture_t_s > ests[i].last_fix_t:
+                    masks[i].append(msg.cameras)
+                ests[i] = est.apply_fix(ests[i], msg, p)
         for i in range(n):
             T[k, i] = truth[i][:2]
             E[k, i] = ests[i].x, ests[i].y
@@ -121,11 +120,14 @@ def test_service_outage_in_the_fleet():
     sent_at: list[float] = []
 
     def on_tick(k, msgs):
-        sent_at.extend(x.t_s for x in msgs if isinstance(x, PoseBroadcast))
+        sent_at.extend({x.t_s for x in msgs if isinstance(x, PoseFix)})
 
     rec, _ = inproc.run(s, 0, on_tick=on_tick)
     age = rec.fix_age
-    assert len(sent_at) == s.ticks - 60 and not any(3.0 <= t < 6.0 for t in sent_at)
+    # fixes go out every tick but in the outage (and until the first detection after each
+    # start is ready, one camera latency)
+    gaps = [(a, b) for a, b in zip(sent_at, sent_at[1:]) if b - a > 1.5 * s.run.tick_s]
+    assert sent_at[0] < 0.2 and len(gaps) == 1 and 2.9 < gaps[0][0] < 3.0 and 6.0 <= gaps[0][1] < 6.2, gaps
     assert np.all(age[119] > 2.9) and np.all(age[-20:] < 0.2)  # t = 5.95 s: 3 s without a fix
     err = np.linalg.norm(rec.est[:, :, :2] - rec.truth[:, :, :2], axis=-1)
     assert err[119].mean() > 2 * err[40:60].mean()  # drifted while the service was down...

@@ -47,7 +47,7 @@ def test_the_recorder_hears_every_data_topic_and_no_runtime_topic():
         "robot/3/telemetry",
         "robot/3/stats",
         "target/state",
-        "positioning/poses",
+        "positioning/pose/3",
         "control/impair",
     ):
         assert any(keys.matches(p, topic) for p in pats), topic

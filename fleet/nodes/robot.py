@@ -30,7 +30,7 @@ from fleet.sim import cells, estimation, radio, streams
 from fleet.sim.plant import Channel, Disturbance, Plant, PlantState
 from fleet.wire import keys
 from fleet.wire import messages as m
-from fleet.wire.messages import PoseBroadcast
+from fleet.wire.messages import PoseFix
 
 STATS_EVERY_S = 1.0
 # listening areas remembered, by the tick of the states they are for: a state published in
@@ -162,7 +162,7 @@ class RobotNode:
         self.target: m.TargetState | None = None
         self.counts = dict(sent=0, heard=0, delivered=0, dropped_range=0, dropped_loss=0)
         self.latency_hist: dict[int, int] = {}
-        self.subscriptions = (keys.ROBOT_SIM, keys.TARGET, keys.POSES, keys.IMPAIR)
+        self.subscriptions = (keys.ROBOT_SIM, keys.TARGET, keys.POSE.format(robot_id=robot_id), keys.IMPAIR)
         # the spatial cells it listens to (fleet.sim.cells): the area in force for the messages
         # published during tick j is _listen[j]; None: it hears the whole fleet
         rs = s.radio
@@ -221,8 +221,9 @@ class RobotNode:
                 self._hear(k, msg)
             elif isinstance(msg, m.TargetState):
                 self.target = msg
-            elif isinstance(msg, PoseBroadcast):
-                self.est = estimation.apply_fixes(self.est, msg, self.id, self.est_p)
+            elif isinstance(msg, PoseFix):
+                if msg.robot_id == self.id:
+                    self.est = estimation.apply_fix(self.est, msg, self.est_p)
             elif isinstance(msg, m.Impair):
                 self.radio = self.radio.updated(msg)
         self._deliver_due(k)

@@ -103,8 +103,8 @@ class FleetFrame:
                     self.stats[msg.robot_id] = newest_stats(self.stats.get(msg.robot_id), msg)
             elif isinstance(msg, m.Impair):
                 news.impairs.append(msg)
-            elif isinstance(msg, m.PoseBroadcast):
-                news.fixes.extend((p[0], p[2], p[3]) for p in msg.poses)
+            elif isinstance(msg, m.PoseFix):
+                news.fixes.append((msg.robot_id, msg.x, msg.y))
             elif _is_camera_status(msg):
                 mask = int(msg.on_mask) if msg.service_on else 0
                 if mask != self.camera_mask:

@@ -225,7 +225,6 @@ def correct(
     return EstState(s.t, x, y, cth + s.oth, s.ox, s.oy, s.oth, cx, cy, cth, cc, cs, cov, s.history, t_c, rejected)
 
 
-def apply_fixes(s: EstState, msg: Any, robot_id: int, p: EstimatorParams) -> EstState:
-    """Use this robot's entry of a fix broadcast (:class:`positioning.messages.PoseBroadcast`)."""
-    f = msg.pose_of(robot_id)
-    return s if f is None else correct(s, f[1], f[2], f[3], f[4], p, f[5], f[6])
+def apply_fix(s: EstState, f: Any, p: EstimatorParams) -> EstState:
+    """Use a fix of the positioning service (:class:`fleet.wire.messages.PoseFix`)."""
+    return correct(s, f.capture_t_s, f.x, f.y, f.theta, p, f.sigma_pos_m, f.sigma_theta_rad)

@@ -135,7 +135,8 @@ def node_from_liveliness(run: str, key_expr: str) -> str:
 
 
 # positioning service (cameras and fusion center), see positioning/messages.py
-POSES = "positioning/poses"
+POSE = "positioning/pose/{robot_id}"  # one vehicle's fixes, on its own key
+POSES = pattern(POSE)
 CAMERAS = "positioning/cameras"
 POSITIONING_STATS = "positioning/stats"
 CAMERA_CONTROL = "control/camera"

@@ -94,12 +94,6 @@ def check(msg: Any, lim: RunLimits) -> str | None:
                     return f"manifest record {rec}"
     if "latency_hist_ms" in f and any(b < 0 or c < 0 for b, c in msg.latency_hist_ms):
         return "a negative latency bin or count"
-    if "poses" in f:
-        if len(msg.poses) > MAX_RECORDS:
-            return f"{len(msg.poses)} poses"
-        for p in msg.poses:
-            if not lim.robot_ok(p[0]):
-                return f"a pose of robot {p[0]}"
     for name, value in ((n, getattr(msg, n)) for n in f):
         if isinstance(value, tuple) and len(value) > MAX_RECORDS:
             return f"{name} holds {len(value)} records"

@@ -12,7 +12,6 @@ run bit for bit.
 
 from __future__ import annotations
 
-import bisect
 import dataclasses
 import math
 import struct
@@ -255,33 +254,33 @@ class Impair:
 IMPAIRMENTS = tuple(f.name for f in dataclasses.fields(Impair))  # the radio settings a live change may set
 
 
-# one pose of a PoseBroadcast: (robot_id, capture_t_s, x, y, theta, sigma_pos_m,
-# sigma_theta_rad, cameras) with ``cameras`` the bit mask of the cameras that saw it
-Pose = tuple[int, float, float, float, float, float, float, int]
-
-
 @register
 @dataclass(frozen=True)
-class PoseBroadcast:
-    """The positioning fusion center's broadcast: the newest pose of every vehicle seen
-    since the last (Section 4.5). A robot's onboard estimator fuses these fixes with its
-    odometry; the positioning service (``positioning/``) publishes them.
+class PoseFix:
+    """One vehicle's fix from the positioning fusion center (Section 4.5), published on that
+    vehicle's own key: a robot hears its own fixes only, whatever the fleet's size. Its
+    onboard estimator fuses them with its odometry; the positioning service
+    (``positioning/``) publishes them, all fixes of one fusion step with the same
+    ``tick``/``t_s``.
 
-    Each pose carries its own capture time and the noise the fusion center expects of it;
-    poses are sorted by ``robot_id``.
+    ``capture_t_s`` is when the cameras took the frame, ``sigma_pos_m``/``sigma_theta_rad``
+    the noise the fusion center expects of it, ``cameras`` the bit mask of the cameras that
+    saw it. (Type 20, one broadcast of every vehicle's fix that each robot decoded whole, is
+    retired.)
     """
 
-    TYPE: ClassVar[int] = 20
-    TOPIC: ClassVar[str] = keys.POSES
+    TYPE: ClassVar[int] = 8
+    TOPIC: ClassVar[str] = keys.POSE
+    robot_id: int
     tick: int
     t_s: float
-    poses: tuple[Pose, ...]
-
-    def pose_of(self, robot_id: int) -> Pose | None:
-        i = bisect.bisect_left(self.poses, (robot_id,))
-        if i < len(self.poses) and self.poses[i][0] == robot_id:
-            return self.poses[i]
-        return None
+    capture_t_s: float
+    x: float
+    y: float
+    theta: float
+    sigma_pos_m: float
+    sigma_theta_rad: float
+    cameras: int
 
 
 Message = Any  # any registered message dataclass

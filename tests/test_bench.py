@@ -132,7 +132,81 @@ def test_claims_and_render_from_json(bench, tmp_path, capsys):
     assert "testbed (Section 4.5)" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("sub", ["inproc", "scale", "runtime", "fanout", "recorder", "claims"])
+def _machine_ok(m: dict[str, Any]) -> bool:
+    return m["cpus"] >= 1 and len(m["load_avg"]) == 3 and all(x >= 0 for x in m["load_avg"])
+
+
+def _spread_ok(x: dict[str, Any]) -> bool:
+    v = x["values"]
+    return bool(v) and x["median"] == statistics.median(v) and x["min"] == min(v) and x["max"] == max(v)
+
+
+def test_quick_runs_every_benchmark_and_its_ratios_come_from_its_numbers(tmp_path, monkeypatch):
+    """``fleet bench --quick --json FILE``: every benchmark at tiny sizes, one report; the
+    shape of each, and every ratio recomputed from the measured numbers beside it (no timing
+    is asserted)."""
+    from fleet.cli.bench import QUICK
+
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(work))
+    out = tmp_path / "quick.json"
+    assert main(["bench", "--quick", "--json", str(out)]) == 0
+    assert _ours_running(str(work)) == []
+    q = json.loads(out.read_text())
+    assert q["benchmark"] == "quick" and _machine_ok(q["machine"]) and _machine_ok(q["machine_at_start"])
+    r = q["reports"]
+    assert sorted(r) == sorted(name for name, _, _ in QUICK)
+    for name, x in r.items():
+        assert x["benchmark"] == name and x["command"].startswith("fleet bench ") and _machine_ok(x["machine"]), name
+
+    fl = r["floor"]
+    for row in fl["rows"]:
+        f, e = row["floor_cpu_per_sim_s"], row["emulator_cpu_per_sim_s"]
+        assert _spread_ok(f) and _spread_ok(e) and f["median"] > 0 and e["median"] > 0
+        assert f["values"] == [statistics.fmean(run["cpu_per_sim_s"]) for run in row["runs"]["floor"]]
+        assert len(row["runs"]["floor"][0]["cpu_per_sim_s"]) == row["robots"]
+        assert row["emulator_over_floor"] == approx(e["median"] / f["median"])
+    p = fl["parts"]
+    assert p["profiles"] >= 1 and set(p["cpu_per_sim_s"]) == {
+        "control",
+        "decode/encode",
+        "signing",
+        "zenoh calls",
+        "runtime rest",
+        "zenoh threads",
+    }
+    assert sum(p["shares_of_python_thread"].values()) == approx(1.0)
+    assert p["cpu_per_sim_s"]["control"] == approx(p["shares_of_python_thread"]["control"] * p["python_thread_cpu_per_sim_s"])
+    assert p["cpu_per_sim_s"]["zenoh threads"] == p["zenoh_threads_cpu_per_sim_s"]
+    assert p["sum_cpu_per_sim_s"] == approx(sum(p["cpu_per_sim_s"].values()))
+    assert p["above_floor_cpu_per_sim_s"] == approx(p["sum_cpu_per_sim_s"] - p["floor_cpu_per_sim_s"])
+    assert p["floor_cpu_per_sim_s"] == fl["rows"][-1]["floor_cpu_per_sim_s"]["median"]
+
+    la = r["latency"]
+    for mode in ("raw", "raw_polled", "emulator"):
+        assert _spread_ok(la["one_way_us"][mode]) and la["one_way_us"][mode]["median"] > 0
+    assert la["ratio_emulator_over_raw"] == approx(la["one_way_us"]["emulator"]["median"] / la["one_way_us"]["raw"]["median"])
+    assert la["ratio_emulator_over_raw_polled"] == approx(
+        la["one_way_us"]["emulator"]["median"] / la["one_way_us"]["raw_polled"]["median"]
+    )
+
+    for row in r["overhead"]["rows"]:
+        z, i = row["zenoh_wall_s"], row["inproc_wall_s"]
+        assert _spread_ok(z) and _spread_ok(i) and row["same_trajectory"]
+        assert row["ratio_zenoh_over_inproc"] == approx(z["median"] / i["median"])
+
+    for row in r["scale"]["rows"]:
+        assert row["robot_cpu_per_sim_s"] == approx(row["cpu_s_robot_mean"] / row["duration_s"])
+    base = r["inproc"]["rows"][0]
+    for row in r["inproc"]["rows"]:
+        cost = row["median_cpu_s"] / row["robots"] / (base["median_cpu_s"] / base["robots"])
+        assert row["per_robot_cost_vs_base"] == approx(cost)
+    for row in r["fanout"]["rows"]:
+        assert row["received_ratio"] == approx(row["received_cells"] / row["received_no_cells"])
+
+
+@pytest.mark.parametrize("sub", ["inproc", "scale", "runtime", "floor", "latency", "overhead", "fanout", "recorder", "claims"])
 def test_help(sub, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["bench", sub, "--help"])
@@ -147,6 +221,9 @@ def test_help(sub, capsys):
         ["claims", "--rows", "nope"],
         ["fanout", "--sizes", "2,x"],
         ["recorder", "--duration-s", "0"],
+        ["floor", "--sizes", "0"],
+        ["latency", "--pings", "3"],
+        ["overhead", "--repeats", "x"],
         [],
     ],
 )

@@ -11,6 +11,8 @@ table the command prints; progress lines go to stderr.
 from __future__ import annotations
 
 import math
+import os
+import statistics
 import sys
 from typing import Any
 
@@ -39,3 +41,14 @@ def jsonable(v: Any) -> Any:
     if isinstance(v, (list, tuple)):
         return [jsonable(x) for x in v]
     return v
+
+
+def spread(xs: list[float]) -> dict[str, Any]:
+    """Median, min and max of repeated measurements (and the values themselves)."""
+    return {"median": statistics.median(xs), "min": min(xs), "max": max(xs), "values": list(xs)}
+
+
+def machine() -> dict[str, Any]:
+    """The core count and the 1-, 5- and 15-minute load averages now (every report has them:
+    the machine is shared, so absolute numbers are taken under whatever load it had)."""
+    return {"cpus": os.cpu_count(), "load_avg": list(os.getloadavg())}

@@ -34,9 +34,11 @@ ROWS: dict[str, tuple[str, str, dict[str, Any]]] = {
 }
 
 
-def run(names: list[str], seeds: list[int]) -> dict[str, list[dict[str, Any]]]:
-    """Every row at every seed: per row, the metrics of each seed (plus d_e, r_c, target speed)."""
-    jobs = [(ROWS[n][1], ROWS[n][2], seed) for n in names for seed in seeds]
+def run(names: list[str], seeds: list[int], duration_s: float | None = None) -> dict[str, list[dict[str, Any]]]:
+    """Every row at every seed: per row, the metrics of each seed (plus d_e, r_c, target
+    speed); ``duration_s``: shorter runs than the scenarios' (``fleet bench --quick``)."""
+    short = {} if duration_s is None else {"run": {"duration_s": duration_s}}
+    jobs = [(ROWS[n][1], {**ROWS[n][2], **short}, seed) for n in names for seed in seeds]
     out = iter(inproc.sweep(jobs))  # all cores, identical to sequential runs
     results: dict[str, list[dict[str, Any]]] = {}
     for name in names:
@@ -65,18 +67,20 @@ def load(paths: list[Path]) -> tuple[dict[str, list[dict[str, Any]]], list[int] 
     return results, seeds
 
 
-def main(names: list[str], seeds: list[int], from_json: list[Path] | None = None) -> dict[str, Any]:
+def main(
+    names: list[str], seeds: list[int], from_json: list[Path] | None = None, duration_s: float | None = None
+) -> dict[str, Any]:
     """Run the rows at the seeds (or read saved results from ``from_json`` instead); the report."""
     if from_json:
         results, saved = load(from_json)
         seeds = saved if saved is not None else seeds
     else:
-        results = run(names, seeds)
+        results = run(names, seeds, duration_s)
     return {
         "benchmark": "claims",
         "command": f"fleet bench claims --seeds {id_ranges(seeds)}"
         + ("" if list(results) == list(ROWS) else f" --rows {','.join(results)}"),
-        "params": {"rows": list(results), "seeds": seeds},
+        "params": {"rows": list(results), "seeds": seeds, "duration_s": duration_s},
         "results": results,
         "rows": [worst(name, rs) for name, rs in results.items()],
     }

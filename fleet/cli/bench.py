@@ -1,7 +1,9 @@
 """``fleet bench``: the benchmarks (:mod:`fleet.bench`), one sub-command each: ``inproc``,
-``scale`` (alias ``runtime``), ``fanout``, ``recorder``, ``soak`` and ``claims``. Each prints its
-markdown table; ``--json FILE`` also writes the report (every measured number and what the
-table derives from them) as JSON."""
+``scale`` (alias ``runtime``), ``floor``, ``latency``, ``overhead``, ``fanout``, ``recorder``,
+``soak`` and ``claims``. Each prints its markdown table; ``--json FILE`` also writes the report
+(every measured number and what the table derives from them, the core count and the load
+average) as JSON. ``fleet bench --quick [--json FILE]`` runs every one of them at tiny sizes
+(a check that they all work, well under a minute on 2 idle cores; its numbers mean nothing)."""
 
 from __future__ import annotations
 
@@ -11,8 +13,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from fleet.bench import claims, fanout, inproc, jsonable, recorder, runtime, soak
-from fleet.cli.args import Parser, id_list, number_arg
+from fleet.bench import claims, fanout, floor, inproc, jsonable, latency, machine, overhead, recorder, runtime, soak
+from fleet.cli.args import Parser, UsageError, id_list, number_arg
 
 POSITIVE = number_arg(0.0, lo_open=True)
 CLOCKS = ("lockstep", "realtime")
@@ -61,6 +63,7 @@ def row_list(text: str) -> list[str]:
 
 
 def _done(report: dict[str, Any], render: Callable[[dict[str, Any]], str], args: argparse.Namespace) -> int:
+    report.setdefault("machine", machine())
     print(render(report))
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
@@ -92,11 +95,68 @@ def cmd_claims(args: argparse.Namespace) -> int:
     return _done(claims.main(args.rows, args.seeds, args.from_json), claims.render, args)
 
 
+def cmd_floor(args: argparse.Namespace) -> int:
+    return _done(floor.main(args.sizes, args.duration_s, args.repeats, not args.no_profile), floor.render, args)
+
+
+def cmd_latency(args: argparse.Namespace) -> int:
+    return _done(latency.main(args.pings, args.repeats), latency.render, args)
+
+
+def cmd_overhead(args: argparse.Namespace) -> int:
+    return _done(overhead.main(args.sizes, args.duration_s, args.repeats), overhead.render, args)
+
+
+# every benchmark at tiny sizes: (name, module, its main at those sizes)
+QUICK: tuple[tuple[str, Any, Callable[[], dict[str, Any]]], ...] = (
+    ("inproc", inproc, lambda: inproc.main([3, 6], 1, 1.0)),
+    ("scale", runtime, lambda: runtime.main([3], ["lockstep", "realtime"], 1.0)),
+    ("floor", floor, lambda: floor.main([3], 1.0, 1, True)),
+    ("latency", latency, lambda: latency.main(100, 1)),
+    ("overhead", overhead, lambda: overhead.main([3], 1.0, 1)),
+    ("fanout", fanout, lambda: fanout.main([3], 0.5)),
+    ("recorder", recorder, lambda: recorder.main([3], 0.5, 20)),
+    ("soak", soak, lambda: soak.main(2, 2.0, 1.0, 0.5)),
+    ("claims", claims, lambda: claims.main(["flock"], [0], duration_s=1.0)),
+)
+
+
+def quick() -> dict[str, Any]:
+    """Every benchmark at tiny sizes; one report holding each one's."""
+    at_start = machine()
+    reports = {}
+    for name, mod, fn in QUICK:
+        r = fn()
+        r.setdefault("machine", machine())
+        reports[name] = r
+        print(mod.render(r) + "\n")
+    return {
+        "benchmark": "quick",
+        "command": "fleet bench --quick",
+        "machine_at_start": at_start,
+        "machine": machine(),
+        "reports": reports,
+    }
+
+
+def cmd_quick(args: argparse.Namespace) -> int:
+    if not args.quick:
+        raise UsageError("fleet bench: choose a benchmark (fleet bench --help) or --quick")
+    report = quick()
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(jsonable(report), indent=1) + "\n")
+    return 0
+
+
 def register(sub: Any) -> None:
     b = sub.add_parser(
         "bench", help="benchmarks: in-process throughput, runtime scaling, radio fan-out, recorder cost, Chapter 4 claims"
     )
-    bs = b.add_subparsers(dest="bench", required=True, parser_class=Parser)
+    b.add_argument("--quick", action="store_true", help="run every benchmark at tiny sizes (a check that they work)")
+    b.add_argument("--json", type=Path, metavar="FILE", help="with --quick: write every report here as JSON")
+    b.set_defaults(fn=cmd_quick)
+    bs = b.add_subparsers(dest="bench", parser_class=Parser)
 
     def add(
         name: str, mod: Any, fn: Callable[[argparse.Namespace], int], aliases: tuple[str, ...] = ()
@@ -127,6 +187,21 @@ def register(sub: Any) -> None:
         action="store_true",
         help="also compare the 10-robot acceptance run's trajectory hash over Zenoh and in process",
     )
+
+    p = add("floor", floor, cmd_floor)
+    p.add_argument("--sizes", type=size_list, default=[10, 30, 100], help="robot counts (default 10,30,100)")
+    p.add_argument("--duration-s", type=POSITIVE, default=20.0, help="simulated = wall seconds (default 20)")
+    p.add_argument("--repeats", type=count(1), default=1, help="runs of each size, interleaved (default 1)")
+    p.add_argument("--no-profile", action="store_true", help="skip the profiled run that splits a robot's CPU into parts")
+
+    p = add("latency", latency, cmd_latency)
+    p.add_argument("--pings", type=count(10), default=1000, help="round trips per path and run (default 1000)")
+    p.add_argument("--repeats", type=count(1), default=3, help="runs (default 3)")
+
+    p = add("overhead", overhead, cmd_overhead)
+    p.add_argument("--sizes", type=size_list, default=[10, 30], help="robot counts (default 10,30)")
+    p.add_argument("--duration-s", type=POSITIVE, default=10.0, help="simulated seconds (default 10)")
+    p.add_argument("--repeats", type=count(1), default=3, help="runs of each size and transport, interleaved (default 3)")
 
     p = add("fanout", fanout, cmd_fanout)
     p.add_argument("--sizes", type=size_list, default=[10, 30, 100], help="robot counts (default 10,30,100)")

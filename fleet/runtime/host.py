@@ -28,7 +28,8 @@ in tick ``k + 1``) and waits only for the manifest's states from cells of the ar
 tick; a state from another cell that slips through while subscriptions change is discarded,
 so what the node hears is what :mod:`fleet.runtime.inproc` delivers.
 
-``FLEET_PROFILE=DIR`` writes a CPU-time profile of every node to ``DIR/<node>.prof``.
+``FLEET_PROFILE=DIR`` writes a CPU-time profile of every node's Python thread to
+``DIR/<node>.prof`` (``FLEET_PROFILE_NODES=robot/0,positioning``: of those nodes only).
 """
 
 from __future__ import annotations
@@ -361,9 +362,10 @@ def host_main(run_dir: Path, kind: str, index: int, parent_pid: int, s: Any = No
         bus = transport.Bus(session, cfg["run"], s.radio.cell_m, transport.run_limits(s), secret)
         host = Host(node, nodes.node_id(kind, index), s, bus, clock=cfg["clock"], stop=stop, parent_pid=parent_pid)
         prof_dir = os.environ.get("FLEET_PROFILE")  # development aid: cProfile every node
-        if not prof_dir:
+        only = os.environ.get("FLEET_PROFILE_NODES")  # or only these (comma-separated names)
+        if not prof_dir or (only and node.name not in only.split(",")):
             return host.run()
-        prof = cProfile.Profile(time.process_time)  # CPU time: waiting and descheduling excluded
+        prof = cProfile.Profile(time.thread_time)  # this thread's CPU: waiting and Zenoh's threads excluded
         try:
             return prof.runcall(host.run)
         finally:

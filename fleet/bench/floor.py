@@ -1,0 +1,478 @@
+"""``fleet bench floor``: the floor a robot process costs, and the emulator's overhead above it.
+
+The *floor* is a bare process doing exactly a robot's publish/subscribe pattern and nothing
+else: one Zenoh client session of the run's router (Zenoh's runtimes on one worker thread,
+as :mod:`fleet.runtime.host` configures a node), the robot's subscribers (its listening
+area's cells of simulator states, the target, the fusion center's poses, live radio
+changes, the clock), its liveliness token and its four publishers with the same keys
+(:mod:`fleet.wire.keys`), the same payload and attachment sizes (stamp and signature) and
+the same rates (20 Hz truth and telemetry, 10 Hz simulator state, 1 Hz radio statistics),
+ticking on the wall clock from a shared epoch. It reads every sample's payload and
+attachment out of Zenoh, but decodes, signs, checks and computes nothing. The bench process
+(in a subprocess of its own) is the router and publishes the target's state and an
+fix for every robot on its key at the positioning service's rate, as the other two nodes would.
+``N`` floor processes run at once, placed where the fleet of ``fleet bench scale`` starts.
+
+Beside it, in the same run of the command: the emulator's real robot processes at the same
+``N`` in real time (``fleet bench scale``'s scenario), their CPU split per thread from
+``/proc`` (the Python thread, Zenoh's threads), and a cProfile of a few robot processes of
+a second run (``FLEET_PROFILE``, thread CPU time), whose shares split the Python thread into
+parts: control (``RobotNode.tick``), decode/encode (the codec and the run checks), signing
+(HMAC), calls into Zenoh, and the rest of the runtime (the host's loop, inbox, outbox, bus).
+Numbers are CPU seconds per robot per simulated second (1.0 = one core busy), medians over
+``repeats`` with min and max.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import pstats
+import resource
+import signal
+import statistics
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from fleet.bench import machine, ratio, say, sizes_text, spread
+from fleet.bench.runtime import node_env, run_launcher, scenario_file
+
+PROFILED_ROBOTS = 3  # robot processes profiled in the profiled run (more would slow the run itself)
+READY_TIMEOUT_S = 120.0
+START_DELAY_S = 0.5  # the epoch is this far after the last floor process is ready
+TAG_BYTES = 16
+STAMP_BYTES = 8
+PARTS = ("control", "decode/encode", "signing", "zenoh calls", "runtime rest")
+
+
+# ----------------------------------------------------------------------------- one floor run
+
+
+def _cpu_s() -> float:
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    return ru.ru_utime + ru.ru_stime
+
+
+def _payloads(n: int) -> dict[str, Any]:
+    """Payloads of the sizes the robot's messages encode to (the real codec), and the poses."""
+    from fleet import plugins
+    from fleet.wire import messages as m
+
+    plugins.load()
+    return {
+        "sim": m.encode(m.SimState(0, 2, 0.1, 1.0, 1.0, 0.5, 1.0, 0.1, 1.0, 1.0)),
+        "truth": m.encode(m.Truth(0, 2, 0.1, 1.0, 1.0, 0.5, 1.0, 0.1)),
+        "telemetry": m.encode(m.Telemetry(0, 2, 0.1, *([1.0] * 14), 3, 0.1)),
+        "stats": m.encode(m.RadioStats(0, 20, 10, 30, 28, 1, 1, ((0, 28), (50, 0), (100, 0)))),
+        "target": m.encode(m.TargetState(2, 0.1, 1.0, 1.0, 0.5, 1.0, 0.0)),
+        "poses": [m.encode(m.PoseFix(i, 2, 0.1, 0.05, 1.0, 1.0, 0.5, 0.01, 0.01, 3)) for i in range(n)],
+    }
+
+
+def _floor_robot(
+    i: int, endpoint: str, run: str, cell: Any, area: Any, ticks: int, s: Any, pay: dict[str, bytes], out: Path
+) -> None:
+    """One floor process (forked): a robot's pattern, no control; writes its numbers to ``out``."""
+    from fleet.runtime import host
+
+    os.environ["ZENOH_RUNTIME"] = host.NODE_ZENOH_RUNTIME
+    host.die_with_parent(os.getppid())
+    try:
+        os.nice(host.NODE_NICE)
+    except OSError:
+        pass
+    import zenoh
+
+    from fleet.runtime import transport
+    from fleet.wire import keys
+
+    tick_s = s.run.tick_s
+    radio_every = max(1, round(s.radio.period_s / tick_s))
+    stats_every = max(1, round(1.0 / tick_s))
+    with transport.open_session(transport.client_config([endpoint]), timeout_s=60.0) as z:
+
+        def fifo(k: str) -> Any:
+            return z.declare_subscriber(k, zenoh.handlers.FifoChannel(transport.FIFO_CAPACITY))
+
+        subs = [fifo(keys.subscriber_key(run, keys.ROBOT_SIM, c)) for c in sorted(area)]
+        subs += [fifo(keys.key(run, t)) for t in (keys.TARGET, keys.POSE.format(robot_id=i), keys.IMPAIR)]
+        clock = fifo(keys.key(run, keys.CLOCK_TICK))
+        token = z.liveliness().declare_token(keys.liveliness_key(run, f"robot/{i}"))
+
+        def pub(topic: str, c: Any = None) -> Any:
+            return z.declare_publisher(keys.data_key(run, topic, c), congestion_control=zenoh.CongestionControl.BLOCK)
+
+        p_sim = pub(keys.sim(i), cell)
+        p_truth = pub(keys.TRUTH.format(robot_id=i))
+        p_tel = pub(keys.TELEMETRY.format(robot_id=i))
+        p_stats = pub(keys.STATS.format(robot_id=i))
+        (out.parent / f"ready-{i}").touch()
+        (epoch,) = struct.unpack("<d", clock.recv().payload.to_bytes())
+        tag = bytes(TAG_BYTES)
+        received = misses = 0
+        while time.time() < epoch:
+            time.sleep(max(0.0, epoch - time.time()))
+        c0, w0 = _cpu_s(), time.time()
+        for k in range(ticks):
+            due = epoch + k * tick_s
+            if (wait := due - time.time()) > 0:
+                time.sleep(wait)
+            for sub in subs:
+                while (sample := sub.try_recv()) is not None:
+                    sample.payload.to_bytes()
+                    att = sample.attachment
+                    if att is not None:
+                        att.to_bytes()
+                    received += 1
+            att = struct.pack("<q", k) + tag
+            k1 = k + 1
+            if k1 % radio_every == 0:
+                p_sim.put(pay["sim"], attachment=att)
+            p_truth.put(pay["truth"], attachment=att)
+            p_tel.put(pay["telemetry"], attachment=att)
+            if k1 % stats_every == 0:
+                p_stats.put(pay["stats"], attachment=att)
+            if time.time() > due + tick_s:
+                misses += 1
+        cpu, wall = _cpu_s() - c0, time.time() - w0
+        token.undeclare()
+    out.write_text(json.dumps({"cpu_s": cpu, "wall_s": wall, "received": received, "ticks": ticks, "misses": misses}))
+
+
+def run_floor(n: int, duration_s: float, tmp: Path) -> dict[str, Any]:
+    """``n`` floor processes for ``duration_s`` (run in a process of its own: it forks before
+    it opens any Zenoh session); their numbers and the router's."""
+    from fleet import scenario
+    from fleet.nodes.robot import initial_poses
+    from fleet.sim import cells
+
+    s = scenario.load(str(scenario_file(tmp, n)))
+    rs = s.radio
+    poses = initial_poses(s, 0)
+    pay = _payloads(n)
+    ticks = max(1, round(duration_s / s.run.tick_s))
+    from fleet.runtime import transport
+
+    endpoint = transport.free_endpoint()
+    run = f"floor{os.getpid()}"
+    outs = [tmp / f"floor-{i}.json" for i in range(n)]
+    pids = []
+    try:
+        for i, (x, y, _) in enumerate(poses):
+            cell = cells.cell_of(x, y, rs.cell_m) if rs.cell_m > 0 else None
+            area = cells.area(x, y, rs.range_m, rs.cell_margin_m, rs.cell_m).cells if rs.cell_m > 0 else [None]
+            pid = os.fork()
+            if pid == 0:
+                code = 1
+                try:
+                    _floor_robot(i, endpoint, run, cell, area, ticks, s, pay, outs[i])
+                    code = 0
+                finally:
+                    os._exit(code)
+            pids.append(pid)
+        import zenoh
+
+        from fleet.wire import keys
+
+        with transport.open_session(transport.router_config([endpoint])) as z:
+            deadline = time.monotonic() + READY_TIMEOUT_S
+            while sum((tmp / f"ready-{i}").exists() for i in range(n)) < n:
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f"floor: only some of {n} processes got ready")
+                time.sleep(0.05)
+            c0 = _cpu_s()
+            epoch = time.time() + START_DELAY_S
+            z.put(keys.key(run, keys.CLOCK_TICK), struct.pack("<d", epoch))
+            att = bytes(STAMP_BYTES + TAG_BYTES)
+            p_target = z.declare_publisher(keys.key(run, keys.TARGET), congestion_control=zenoh.CongestionControl.BLOCK)
+            p_poses = [
+                z.declare_publisher(keys.key(run, keys.POSE.format(robot_id=i)), congestion_control=zenoh.CongestionControl.BLOCK)
+                for i in range(n)
+            ]
+            every = max(1, round(1.0 / (s.positioning.rate_hz * s.run.tick_s)))
+            for k in range(ticks):
+                if (wait := epoch + k * s.run.tick_s - time.time()) > 0:
+                    time.sleep(wait)
+                p_target.put(pay["target"], attachment=att)
+                if k % every == 0:
+                    for pub, payload in zip(p_poses, pay["poses"]):
+                        pub.put(payload, attachment=att)
+            for pid in pids:
+                os.waitpid(pid, 0)
+            pids = []
+            router_cpu = _cpu_s() - c0
+    finally:
+        for pid in pids:
+            try:
+                os.kill(pid, signal.SIGKILL)
+                os.waitpid(pid, 0)
+            except OSError:
+                pass
+    rows = [json.loads(p.read_text()) for p in outs]
+    sim_s = ticks * s.run.tick_s
+    return {
+        "robots": n,
+        "sim_s": sim_s,
+        "cpu_per_sim_s": [r["cpu_s"] / sim_s for r in rows],
+        "received_per_tick": statistics.fmean(r["received"] / r["ticks"] for r in rows),
+        "deadline_miss_rate": sum(r["misses"] for r in rows) / sum(r["ticks"] for r in rows),
+        "router_cpu_per_sim_s": router_cpu / sim_s,
+    }
+
+
+def floor(n: int, duration_s: float, tmp: Path) -> dict[str, Any]:
+    """:func:`run_floor` in a fresh interpreter (this process may have opened Zenoh sessions:
+    no fork after that); its result."""
+    out = tmp / f"floor-result-{time.monotonic_ns()}.json"
+    cmd = [sys.executable, "-m", "fleet.bench.floor", str(n), repr(duration_s), str(tmp), str(out)]
+    proc = subprocess.run(cmd, stdin=subprocess.DEVNULL, capture_output=True, text=True, env=node_env(), timeout=600)
+    if proc.returncode != 0:
+        raise RuntimeError(f"floor run failed ({proc.returncode}): {proc.stderr[-2000:]}")
+    return json.loads(out.read_text())
+
+
+# ----------------------------------------------------------------------------- the emulator beside it
+
+
+def _threads_cpu_s(pid: int) -> tuple[float, float] | None:
+    """(main thread, other threads) CPU seconds of a process, from ``/proc``; None if gone."""
+    tck = os.sysconf("SC_CLK_TCK")
+    main = other = 0.0
+    try:
+        for tid in os.listdir(f"/proc/{pid}/task"):
+            with open(f"/proc/{pid}/task/{tid}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+            cpu = (int(fields[11]) + int(fields[12])) / tck
+            if int(tid) == pid:
+                main += cpu
+            else:
+                other += cpu
+    except (OSError, ValueError, IndexError):
+        return None
+    return main, other
+
+
+def emulator(n: int, duration_s: float, tmp: Path, profile_dir: Path | None = None) -> dict[str, Any]:
+    """The emulator's real-time run of ``n`` robot processes; the robots' CPU per sim second,
+    split per thread (``/proc``, from each robot's ready line to its last sample)."""
+    stamp = time.monotonic_ns()
+    out, run_dir = tmp / f"summary-{stamp}.json", tmp / f"run-{stamp}"
+    cmd = [sys.executable, "-m", "fleet.cli", "run", str(scenario_file(tmp, n)), "--duration-s", repr(duration_s),
+           "--clock", "realtime", "--no-record", "--summary-json", str(out), "--out", str(run_dir)]  # fmt: skip
+    first: dict[int, tuple[float, float]] = {}
+    last: dict[int, tuple[float, float]] = {}
+
+    def sample(proc: subprocess.Popen[str]) -> None:
+        robots: dict[str, int] = {}
+        while proc.poll() is None:
+            if not robots:
+                try:
+                    children = json.loads((run_dir / "run.json").read_text()).get("children", {})
+                    robots = {name: pid for name, pid in children.items() if name.startswith("robot/")}
+                except (OSError, ValueError):
+                    pass
+            for name, pid in robots.items():
+                if pid not in first:
+                    try:
+                        ready = " ready after " in (run_dir / f"{name.replace('/', '-')}.log").read_text()
+                    except OSError:
+                        ready = False
+                    if ready and (got := _threads_cpu_s(pid)) is not None:
+                        first[pid] = got
+                elif (got := _threads_cpu_s(pid)) is not None:
+                    last[pid] = got
+            time.sleep(0.2)
+
+    env_prof = {} if profile_dir is None else {"FLEET_PROFILE": str(profile_dir), "FLEET_PROFILE_NODES": profiled(n)}
+    old = {k: os.environ.get(k) for k in env_prof}
+    os.environ.update(env_prof)
+    try:
+        proc, err, _ = run_launcher(cmd, tmp, run_dir, sample)
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    if proc.returncode != 0:
+        raise RuntimeError(f"emulator run failed ({proc.returncode}): {err[-2000:]}")
+    summ = json.loads(out.read_text())
+    sim = summ["duration_s"]
+    pids = [p for p in last if p in first]
+    main = [(last[p][0] - first[p][0]) / sim for p in pids]
+    other = [(last[p][1] - first[p][1]) / sim for p in pids]
+    return {
+        "robots": n,
+        "sim_s": sim,
+        "real_time_factor": summ["real_time_factor"],
+        "deadline_miss_rate": summ["deadline_miss_rate"],
+        "robot_cpu_per_sim_s_summary": summ["cpu_s_robot_mean"] / sim,  # the process's whole life
+        "robot_cpu_per_sim_s": statistics.fmean(a + b for a, b in zip(main, other)) if main else None,
+        "robot_main_thread_cpu_per_sim_s": statistics.fmean(main) if main else None,
+        "robot_zenoh_threads_cpu_per_sim_s": statistics.fmean(other) if other else None,
+        "launcher_cpu_per_sim_s": summ["cpu_s_launcher_run"] / sim,
+        "robots_sampled": len(pids),
+    }
+
+
+def profiled(n: int) -> str:
+    """The nodes profiled in the profiled run: a few robots spread over the fleet."""
+    ids = sorted({0, n // 2, n - 1})[:PROFILED_ROBOTS]
+    return ",".join(f"robot/{i}" for i in ids)
+
+
+def _part(file: str, fn: str) -> str | None:
+    """Which part a function's inclusive time is (None: look inside it)."""
+    f = file.replace(os.sep, "/")
+    if f.endswith("fleet/nodes/robot.py") and fn == "tick":
+        return "control"
+    if f.endswith("fleet/wire/messages.py") and fn in ("encode", "decode"):
+        return "decode/encode"
+    if f.endswith("fleet/wire/limits.py") and fn == "check":
+        return "decode/encode"
+    if f.endswith("fleet/runtime/transport.py") and fn == "sign":
+        return "signing"
+    if fn == "<built-in method _hashlib.compare_digest>":
+        return "signing"
+    return None
+
+
+def _zenoh_call(file: str, fn: str) -> bool:
+    return file == "~" and ("zenoh" in fn.lower() or any(w in fn for w in ("try_recv", "'put'", "to_bytes", "declare_")))
+
+
+def shares(profiles: list[Path]) -> dict[str, float]:
+    """The share of each part in the profiled Python threads' CPU time (mean over profiles)."""
+    out = {p: 0.0 for p in PARTS}
+    for path in profiles:
+        st = pstats.Stats(str(path))
+        total = st.total_tt  # type: ignore[attr-defined]
+        got = {p: 0.0 for p in PARTS}
+        for (file, _, fn), (_, _, tt, ct, _) in st.stats.items():  # type: ignore[attr-defined]
+            part = _part(file, fn)
+            if part is not None:
+                got[part] += ct
+            elif _zenoh_call(file, fn):
+                got["zenoh calls"] += tt
+        got["runtime rest"] = max(0.0, total - sum(got.values()))
+        for p in PARTS:
+            out[p] += got[p] / total / len(profiles) if total else 0.0
+    return out
+
+
+# ----------------------------------------------------------------------------- the benchmark
+
+
+def main(sizes: list[int], duration_s: float = 20.0, repeats: int = 1, profile: bool = True) -> dict[str, Any]:
+    """Floor and emulator at every size, interleaved ``repeats`` times; the parts at the
+    largest size from a profiled run; the report."""
+    at_start = machine()
+    rows = []
+    parts = None
+    with tempfile.TemporaryDirectory(prefix="bench-floor-") as d:
+        tmp = Path(d)
+        got: dict[int, dict[str, list[Any]]] = {n: {"floor": [], "emu": []} for n in sizes}
+        for _ in range(repeats):
+            for n in sizes:
+                got[n]["floor"].append(floor(n, duration_s, tmp))
+                got[n]["emu"].append(emulator(n, duration_s, tmp))
+                say(f"  floor {n}: {statistics.fmean(got[n]['floor'][-1]['cpu_per_sim_s']):.4f} CPU s/sim s, "
+                    f"emulator {got[n]['emu'][-1]['robot_cpu_per_sim_s'] or math.nan:.4f}")  # fmt: skip
+        for n in sizes:
+            fl = [statistics.fmean(r["cpu_per_sim_s"]) for r in got[n]["floor"]]
+            em = [r["robot_cpu_per_sim_s"] or r["robot_cpu_per_sim_s_summary"] for r in got[n]["emu"]]
+            rows.append(
+                {
+                    "robots": n,
+                    "floor_cpu_per_sim_s": spread(fl),
+                    "emulator_cpu_per_sim_s": spread(em),
+                    "emulator_over_floor": ratio(statistics.median(em), statistics.median(fl)),
+                    "floor_received_per_tick": statistics.median(r["received_per_tick"] for r in got[n]["floor"]),
+                    "floor_deadline_miss_rate": statistics.median(r["deadline_miss_rate"] for r in got[n]["floor"]),
+                    "floor_router_cpu_per_sim_s": statistics.median(r["router_cpu_per_sim_s"] for r in got[n]["floor"]),
+                    "emulator_real_time_factor": statistics.median(r["real_time_factor"] for r in got[n]["emu"]),
+                    "emulator_deadline_miss_rate": statistics.median(r["deadline_miss_rate"] for r in got[n]["emu"]),
+                    "emulator_launcher_cpu_per_sim_s": statistics.median(r["launcher_cpu_per_sim_s"] for r in got[n]["emu"]),
+                    "runs": got[n],
+                }
+            )
+        if profile:
+            n = sizes[-1]
+            pdir = tmp / "profiles"
+            pdir.mkdir()
+            emulator(n, duration_s, tmp, profile_dir=pdir)
+            files = sorted(pdir.glob("robot-*.prof"))
+            last = rows[-1]
+            emu = last["runs"]["emu"]
+            py = statistics.median(r["robot_main_thread_cpu_per_sim_s"] or 0.0 for r in emu)
+            zt = statistics.median(r["robot_zenoh_threads_cpu_per_sim_s"] or 0.0 for r in emu)
+            sh = shares(files) if files else {p: float("nan") for p in PARTS}
+            per = {p: sh[p] * py for p in PARTS}
+            per["zenoh threads"] = zt
+            fl = last["floor_cpu_per_sim_s"]["median"]
+            parts = {
+                "robots": n,
+                "profiles": len(files),
+                "python_thread_cpu_per_sim_s": py,
+                "zenoh_threads_cpu_per_sim_s": zt,
+                "shares_of_python_thread": sh,
+                "cpu_per_sim_s": per,
+                "sum_cpu_per_sim_s": sum(per.values()),
+                "floor_cpu_per_sim_s": fl,
+                "above_floor_cpu_per_sim_s": sum(per.values()) - fl,
+            }
+    return {
+        "benchmark": "floor",
+        "command": f"fleet bench floor --sizes {sizes_text(sizes)} --duration-s {duration_s:g} --repeats {repeats}"
+        + ("" if profile else " --no-profile"),
+        "params": {"sizes": sizes, "duration_s": duration_s, "repeats": repeats, "profile": profile},
+        "machine_at_start": at_start,
+        "machine": machine(),
+        "rows": rows,
+        "parts": parts,
+    }
+
+
+def _f(v: Any, fmt: str) -> str:
+    return "nan" if v is None else format(v, fmt)
+
+
+def render(report: dict[str, Any]) -> str:
+    out = [
+        "| robots | floor CPU s/sim s (min-max) | emulator robot CPU s/sim s (min-max) | emulator / floor "
+        "| floor received /tick | floor misses | emulator RTF | emulator misses |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in report["rows"]:
+        f, e = r["floor_cpu_per_sim_s"], r["emulator_cpu_per_sim_s"]
+        out.append(
+            f"| {r['robots']} | {f['median']:.4f} ({f['min']:.4f}-{f['max']:.4f}) | {e['median']:.4f} ({e['min']:.4f}-{e['max']:.4f}) "
+            f"| {_f(r['emulator_over_floor'], '.2f')} | {r['floor_received_per_tick']:.1f} | {100 * r['floor_deadline_miss_rate']:.0f} % "
+            f"| {_f(r['emulator_real_time_factor'], '.2f')} | {100 * r['emulator_deadline_miss_rate']:.0f} % |"
+        )
+    p = report["parts"]
+    if p is not None:
+        out.append(f"\nA robot process at {p['robots']} robots, CPU s per sim s by part ({p['profiles']} profiled):\n")
+        out.append("| part | CPU s/sim s | share |")
+        out.append("|---|---|---|")
+        tot = p["sum_cpu_per_sim_s"]
+        for k, v in p["cpu_per_sim_s"].items():
+            out.append(f"| {k} | {_f(v, '.4f')} | {_f(ratio(v, tot) * 100, '.0f')} % |")
+        out.append(f"| all | {tot:.4f} | 100 % |")
+        out.append(f"| the floor | {p['floor_cpu_per_sim_s']:.4f} | {_f(ratio(p['floor_cpu_per_sim_s'], tot) * 100, '.0f')} % |")
+    m = report["machine"]
+    out.append(
+        f"\n{m['cpus']} CPUs, load average {m['load_avg'][0]:.1f} {m['load_avg'][1]:.1f} {m['load_avg'][2]:.1f}; {report['command']}"
+    )
+    return "\n".join(out)
+
+
+if __name__ == "__main__":  # one floor run, in a fresh interpreter (see floor())
+    _n, _d, _tmp, _out = sys.argv[1:5]
+    Path(_out).write_text(json.dumps(run_floor(int(_n), float(_d), Path(_tmp))))

@@ -45,7 +45,7 @@ from fleet.bench.runtime import node_env, run_launcher, scenario_file
 
 PROFILED_ROBOTS = 3  # robot processes profiled in the profiled run (more would slow the run itself)
 READY_TIMEOUT_S = 120.0
-START_DELAY_S = 0.5  # the epoch is this far after the last floor process is ready
+START_DELAY_S = 1.0  # the epoch is this far after the last floor process is ready
 TAG_BYTES = 16
 STAMP_BYTES = 8
 PARTS = ("control", "decode/encode", "signing", "zenoh calls", "runtime rest")
@@ -152,7 +152,7 @@ def run_floor(n: int, duration_s: float, tmp: Path) -> dict[str, Any]:
     from fleet.nodes.robot import initial_poses
     from fleet.sim import cells
 
-    s = scenario.load(str(scenario_file(tmp, n)))
+    s = scenario.load(str(scenario_file(tmp, n)))  # before tmp is this run's own
     rs = s.radio
     poses = initial_poses(s, 0)
     pay = _payloads(n)
@@ -161,6 +161,7 @@ def run_floor(n: int, duration_s: float, tmp: Path) -> dict[str, Any]:
 
     endpoint = transport.free_endpoint()
     run = f"floor{os.getpid()}"
+    tmp = Path(tempfile.mkdtemp(dir=tmp))  # this run's own: ready and result files of no other
     outs = [tmp / f"floor-{i}.json" for i in range(n)]
     pids = []
     try:
@@ -186,9 +187,11 @@ def run_floor(n: int, duration_s: float, tmp: Path) -> dict[str, Any]:
                 if time.monotonic() > deadline:
                     raise RuntimeError(f"floor: only some of {n} processes got ready")
                 time.sleep(0.05)
-            c0 = _cpu_s()
             epoch = time.time() + START_DELAY_S
-            z.put(keys.key(run, keys.CLOCK_TICK), struct.pack("<d", epoch))
+            while time.time() < epoch - 0.05:  # again and again: a subscriber may be declared but not yet known
+                z.put(keys.key(run, keys.CLOCK_TICK), struct.pack("<d", epoch))
+                time.sleep(0.05)
+            c0 = _cpu_s()
             att = bytes(STAMP_BYTES + TAG_BYTES)
             p_target = z.declare_publisher(keys.key(run, keys.TARGET), congestion_control=zenoh.CongestionControl.BLOCK)
             p_poses = [

@@ -13,6 +13,7 @@ second-order accurate in ``h`` (``tests/test_plant.py`` measures the order).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -51,6 +52,12 @@ class Channel:
     gain_change_at_s: float = math.inf
     gain_factor: float = 1.0
 
+    @functools.cached_property
+    def _decay(self) -> tuple[float, float, float]:
+        """``exp(-a h)``, ``1 - exp(-a h)`` and ``a h``: the same every step."""
+        alpha = math.exp(-self.a * self.h)
+        return alpha, 1.0 - alpha, self.a * self.h
+
     def actuate(self, ua: float, u: float) -> tuple[float, float]:
         """The actuator lag over one step with ``u`` held: ``(ua_next, ua_mean_over_step)``."""
         if self.lag_s <= 0.0:
@@ -74,9 +81,9 @@ class Channel:
             mean = x + 0.5 * b * f * h
         else:
             ss = b / a * f
-            alpha = math.exp(-a * h)
+            alpha, rest, ah = self._decay
             nxt = ss + (x - ss) * alpha
-            mean = ss + (x - ss) * (1.0 - alpha) / (a * h)
+            mean = ss + (x - ss) * rest / ah
         lim = self.limit
         return min(max(nxt, -lim), lim), min(max(mean, -lim), lim)
 
@@ -97,10 +104,11 @@ class Plant:
     w: Channel
 
     def step(self, s: PlantState, u_v: float, u_w: float, t: float) -> PlantState:
-        ua_v, uv = self.v.actuate(s.ua_v, u_v)
-        ua_w, uw = self.w.actuate(s.ua_w, u_w)
-        v1, vm = self.v.step(s.v, uv, t)
-        w1, wm = self.w.step(s.w, uw, t)
+        cv, cw = self.v, self.w
+        ua_v, uv = cv.actuate(s.ua_v, u_v) if cv.lag_s > 0.0 else (u_v, u_v)
+        ua_w, uw = cw.actuate(s.ua_w, u_w) if cw.lag_s > 0.0 else (u_w, u_w)
+        v1, vm = cv.step(s.v, uv, t)
+        w1, wm = cw.step(s.w, uw, t)
         x, y, th = arc(s.x, s.y, s.theta, vm, wm, self.v.h)
         return PlantState(x, y, th, v1, w1, ua_v, ua_w)
 

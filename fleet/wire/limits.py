@@ -6,21 +6,22 @@ within the fleet, ticks within the run's window, node ids of the run's nodes, ma
 whose records name real message types, robots and cells with sane counts, bounded
 variable-length fields. It relies on the fields' names, a convention every message type
 keeps (plug-ins' too): ``robot_id``, ``tick``, ``node``; manifests in ``manifest`` and
-``counts``; a pose list in ``poses`` (robot id first). A message that fails is dropped by
-the transport and counted under one of :data:`CAUSES`.
+``counts``. A message that fails is dropped by the transport and counted under one of
+:data:`CAUSES`. Which of them a message type has is worked out once per type (every sample
+is checked: this is on every node's receiving path).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 from fleet.wire import messages as m
 from fleet.wire.cellid import CELL_LIMIT, NO_CELL
 
 MAX_RECORDS = 1 << 16  # records of one variable-length field: a 1000-robot manifest holds ~3000
 MAX_COUNT = 1 << 24  # messages one manifest record may promise: a run's whole total, with room
-MAX_PAYLOAD = 1 << 22  # bytes: a pose broadcast of 1000 robots is ~50 kB
+MAX_PAYLOAD = 1 << 22  # bytes: a 1000-robot manifest is ~50 kB
 TICK_SLACK = 1  # a tick field may be -1 (a node's final report) .. ticks + TICK_SLACK
 MAX_CELL_ID = ((2 * CELL_LIMIT) << 16) | (2 * CELL_LIMIT)
 
@@ -57,15 +58,20 @@ class RunLimits:
         return 0 <= i < self.robots
 
 
+_RECORD_KINDS: dict[int, tuple[bool, bool]] = {}  # type id -> (keyed by an id, by a node id)
+
+
 def _record_ok(lim: RunLimits, rec: tuple[int, int, int, int]) -> bool:
     t, r, cell, count = rec
-    try:
-        cls = m.type_by_id(t)
-    except KeyError:
-        return False
-    keyed = "{" in cls.TOPIC
+    kind = _RECORD_KINDS.get(t)
+    if kind is None:
+        try:
+            cls = m.type_by_id(t)
+        except KeyError:
+            return False
+        kind = _RECORD_KINDS[t] = ("{" in cls.TOPIC, "node" in cls.__dataclass_fields__)
+    keyed, by_node = kind
     if keyed:
-        by_node = "node" in cls.__dataclass_fields__
         if not (lim.nodes.__contains__(r) if by_node else lim.robot_ok(r)):
             return False
     elif r != -1:
@@ -75,26 +81,62 @@ def _record_ok(lim: RunLimits, rec: tuple[int, int, int, int]) -> bool:
     return 0 <= count <= MAX_COUNT
 
 
+class _Plan(NamedTuple):
+    """What :func:`check` looks at in a message type (worked out once per type)."""
+
+    robot: bool
+    tick: bool
+    node: bool
+    manifests: tuple[str, ...]
+    hist: bool
+    tuples: tuple[str, ...]  # the fields that may hold a tuple of records
+
+
+_PLANS: dict[type, _Plan] = {}
+
+
+def _plan(cls: type) -> _Plan:
+    p = _PLANS.get(cls)
+    if p is None:
+        f = cls.__dataclass_fields__  # type: ignore[attr-defined]
+        try:
+            tail = m.layout_of(cls)[1]
+            tuples: tuple[str, ...] = () if tail is None else (tail,)
+        except KeyError:  # not a registered type: any field may hold one
+            tuples = tuple(f)
+        p = _Plan(
+            "robot_id" in f,
+            "tick" in f,
+            "node" in f,
+            tuple(n for n in ("manifest", "counts") if n in f),
+            "latency_hist_ms" in f,
+            tuples,
+        )
+        _PLANS[cls] = p
+    return p
+
+
 def check(msg: Any, lim: RunLimits) -> str | None:
     """``None`` if ``msg`` makes sense in the run, else what is wrong (one short line)."""
-    f = msg.__dataclass_fields__
-    if "robot_id" in f and not lim.robot_ok(msg.robot_id):
+    p = _plan(type(msg))
+    if p.robot and not lim.robot_ok(msg.robot_id):
         return f"robot id {msg.robot_id} (the fleet has 0..{lim.robots - 1})"
-    if "tick" in f and not lim.tick_ok(msg.tick):
+    if p.tick and not lim.tick_ok(msg.tick):
         return f"tick {msg.tick} (the run has 0..{lim.ticks})"
-    if "node" in f and msg.node not in lim.nodes:
+    if p.node and msg.node not in lim.nodes:
         return f"node id {msg.node}"
-    for name in ("manifest", "counts"):
-        recs = getattr(msg, name, None) if name in f else None
+    for name in p.manifests:
+        recs = getattr(msg, name)
         if recs is not None:
             if len(recs) > MAX_RECORDS:
                 return f"{len(recs)} manifest records"
             for rec in recs:
                 if not _record_ok(lim, rec):
                     return f"manifest record {rec}"
-    if "latency_hist_ms" in f and any(b < 0 or c < 0 for b, c in msg.latency_hist_ms):
+    if p.hist and any(b < 0 or c < 0 for b, c in msg.latency_hist_ms):
         return "a negative latency bin or count"
-    for name, value in ((n, getattr(msg, n)) for n in f):
+    for name in p.tuples:
+        value = getattr(msg, name)
         if isinstance(value, tuple) and len(value) > MAX_RECORDS:
             return f"{name} holds {len(value)} records"
     return None

@@ -243,22 +243,18 @@ def floor(n: int, duration_s: float, tmp: Path) -> dict[str, Any]:
 # ----------------------------------------------------------------------------- the emulator beside it
 
 
-def _threads_cpu_s(pid: int) -> tuple[float, float] | None:
-    """(main thread, other threads) CPU seconds of a process, from ``/proc``; None if gone."""
+def _threads_cpu_s(pid: int) -> dict[int, float] | None:
+    """CPU seconds of each thread of a process, from ``/proc``; None if it is gone."""
     tck = os.sysconf("SC_CLK_TCK")
-    main = other = 0.0
+    out = {}
     try:
         for tid in os.listdir(f"/proc/{pid}/task"):
             with open(f"/proc/{pid}/task/{tid}/stat") as f:
                 fields = f.read().rsplit(")", 1)[1].split()
-            cpu = (int(fields[11]) + int(fields[12])) / tck
-            if int(tid) == pid:
-                main += cpu
-            else:
-                other += cpu
+            out[int(tid)] = (int(fields[11]) + int(fields[12])) / tck
     except (OSError, ValueError, IndexError):
         return None
-    return main, other
+    return out
 
 
 def emulator(n: int, duration_s: float, tmp: Path, profile_dir: Path | None = None) -> dict[str, Any]:
@@ -268,8 +264,8 @@ def emulator(n: int, duration_s: float, tmp: Path, profile_dir: Path | None = No
     out, run_dir = tmp / f"summary-{stamp}.json", tmp / f"run-{stamp}"
     cmd = [sys.executable, "-m", "fleet.cli", "run", str(scenario_file(tmp, n)), "--duration-s", repr(duration_s),
            "--clock", "realtime", "--no-record", "--summary-json", str(out), "--out", str(run_dir)]  # fmt: skip
-    first: dict[int, tuple[float, float]] = {}
-    last: dict[int, tuple[float, float]] = {}
+    first: dict[int, dict[int, float]] = {}
+    last: dict[int, dict[int, float]] = {}  # every thread's newest figure (a thread that ended keeps its last)
 
     def sample(proc: subprocess.Popen[str]) -> None:
         robots: dict[str, int] = {}
@@ -289,7 +285,7 @@ def emulator(n: int, duration_s: float, tmp: Path, profile_dir: Path | None = No
                     if ready and (got := _threads_cpu_s(pid)) is not None:
                         first[pid] = got
                 elif (got := _threads_cpu_s(pid)) is not None:
-                    last[pid] = got
+                    last.setdefault(pid, {}).update(got)
             time.sleep(0.2)
 
     env_prof = {} if profile_dir is None else {"FLEET_PROFILE": str(profile_dir), "FLEET_PROFILE_NODES": profiled(n)}
@@ -308,8 +304,8 @@ def emulator(n: int, duration_s: float, tmp: Path, profile_dir: Path | None = No
     summ = json.loads(out.read_text())
     sim = summ["duration_s"]
     pids = [p for p in last if p in first]
-    main = [(last[p][0] - first[p][0]) / sim for p in pids]
-    other = [(last[p][1] - first[p][1]) / sim for p in pids]
+    main = [(last[p][p] - first[p].get(p, 0.0)) / sim for p in pids]
+    other = [sum(c - first[p].get(t, 0.0) for t, c in last[p].items() if t != p) / sim for p in pids]
     return {
         "robots": n,
         "sim_s": sim,

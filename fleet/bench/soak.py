@@ -107,6 +107,9 @@ def main(
                    for n, s in sorted(files.items())}  # fmt: skip
     ticks = round(duration_s / 0.05)
     return {
+        "benchmark": "soak",
+        "command": f"fleet bench soak --robots {robots} --duration-s {duration_s:g} --impair-every-s {impair_every_s:g} "
+        f"--sample-every-s {sample_every_s:g}",
         "robots": robots, "duration_s": duration_s, "impair_every_s": impair_every_s, "sample_every_s": sample_every_s,
         "processes": procs, "files": file_growth, "impairments_sent": sent,
         "live_changes_applied": summ.get("live_changes"), "ticks_completed": summ.get("ticks_completed"), "ticks": ticks,

@@ -116,7 +116,7 @@ def test_fanout(bench):
 @pytest.mark.slow
 def test_claims_and_render_from_json(bench, tmp_path, capsys):
     r = bench("claims", "--rows", "testbed", "--seeds", "0")
-    assert r["params"] == {"rows": ["testbed"], "seeds": [0]}
+    assert r["params"] == {"rows": ["testbed"], "seeds": [0], "duration_s": None}
     (rs,) = r["results"].values()
     (w,) = r["rows"]
     (m,) = rs

@@ -73,6 +73,23 @@ def add_run_args(p: argparse.ArgumentParser) -> None:
         help="run only these robots here, e.g. 10-19 (router side: the others connect from other hosts)",
     )
     n.add_argument(
+        "--join",
+        type=Path,
+        help="connecting side: the router side's <run dir>/join.json (its robots' credentials, the router's CA)",
+    )
+    n.add_argument("--tls-cert", type=Path, help="router side: its TLS certificate chain (PEM) for tls/ endpoints")
+    n.add_argument("--tls-key", type=Path, help="router side: the key of --tls-cert (PEM)")
+    n.add_argument(
+        "--tls-ca",
+        type=Path,
+        help="the CA certificate (PEM) the router's certificate chains to (default: the run's own CA, in join.json)",
+    )
+    n.add_argument(
+        "--no-access-control",
+        action="store_true",
+        help="no access control at the router (processes still authenticate); not with --listen",
+    )
+    n.add_argument(
         "--wait-s",
         type=POSITIVE,
         help="router side: how long to wait for the remote robots (default 300); "

@@ -54,7 +54,7 @@ from fleet import (
     nodes,
     scenario,
 )
-from fleet.runtime import transport
+from fleet.runtime import auth, transport
 from fleet.runtime.clock import Realtime
 from fleet.runtime.inbox import Inbox
 from fleet.runtime.outbox import Outbox
@@ -355,7 +355,9 @@ def host_main(run_dir: Path, kind: str, index: int, parent_pid: int, s: Any = No
     node = nodes.build(kind, s, int(cfg["seed"]), index, nodes.RunContext(run_dir, cfg["run"], cfg))
     # until the session is open SIGTERM simply ends the process; from then on it ends the
     # loop, so that the session is closed on the way out
-    with transport.open_session(transport.client_config([cfg["endpoint"]]), timeout_s=60.0) as session:
+    cred = auth.read_credential(auth.credential_path(run_dir, auth.user_of(node.name))) if cfg.get("auth") else None
+    ca = Path(cfg["tls_ca"]) if cfg.get("tls_ca") else None
+    with transport.open_session(transport.client_config([cfg["endpoint"]], cred, ca), timeout_s=60.0) as session:
         stop = _Stop()
         secret = bytes.fromhex(cfg["secret"]) if cfg.get("secret") else None
         bus = transport.Bus(session, cfg["run"], s.radio.cell_m, transport.run_limits(s), secret)

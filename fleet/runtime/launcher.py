@@ -42,7 +42,7 @@ from typing import Any
 
 from fleet import nodes
 from fleet import scenario as sc
-from fleet.runtime import RunError, multihost, rundesc, transport
+from fleet.runtime import RunError, auth, multihost, rundesc, transport
 from fleet.runtime.children import Child, process_age_s, quiet_logging, say, spawn, spawn_method, stop_children
 from fleet.runtime.collector import Collector
 from fleet.runtime.drivers import ClockDriver
@@ -113,12 +113,47 @@ class Launcher:
         self.collector = Collector(s, self.clock, self.rate, self.run_dir, self.remote_ids, args.summary_json)
         self.progress = Progress(sys.stderr, s.run.duration_s)
         self.bus: transport.Bus | None = None  # once the router is open
+        self.access_control = not getattr(args, "no_access_control", False)
+        self.tls, self.dictionary, self.acl = self.secure()
         self.serving: list[Any] = []  # the run-description queryable (multi-host)
 
     @property
     def t_first(self) -> float | None:
         """Tick 0 (monotonic), None before it (the connecting sides ask: :mod:`fleet.runtime.multihost`)."""
         return self.out.t_first
+
+    # -------------------------------------------------------------- who may speak
+
+    def secure(self) -> tuple[auth.Tls | None, Any, dict[str, Any] | None]:
+        """Credentials for every process (``auth/``), the router's dictionary, its access
+        control (unless ``--no-access-control``), TLS for ``tls/`` endpoints and, in a split
+        run, ``join.json`` (:mod:`fleet.runtime.auth`)."""
+        tls = None
+        cert, key, ca = tls_args(self.args)
+        tls_endpoints = [e for e in self.endpoints if auth.is_tls(e)]
+        if cert is not None:
+            if not tls_endpoints:
+                raise RunError("--tls-cert is for a tls/ endpoint: --listen tls/<address>:<port>")
+            tls = auth.Tls(ca, cert, key)
+        elif tls_endpoints:
+            tls = auth.new_ca(self.run_dir, [auth.endpoint_host(e) for e in tls_endpoints])
+        speakers = [auth.node_speaker(c.name, c.nid, c.index if c.vehicle else None) for c in self.children]
+        speakers.append(auth.tool_speaker())
+        if self.remote_ids:
+            speakers.append(auth.remote_speaker())
+        creds = auth.new_credentials(sp.user for sp in speakers)
+        remote_users = {auth.user_of(c.name) for c in self.children if c.remote} | {auth.REMOTE}
+        auth.write_credentials(self.run_dir, [c for u, c in creds.items() if u not in remote_users])
+        dictionary = auth.write_dictionary(self.run_dir, creds.values())
+        if self.remote_ids:
+            auth.write_join(
+                self.run_dir,
+                self.run_id,
+                self.endpoints,
+                [c for u, c in creds.items() if u in remote_users],
+                tls.ca if tls is not None else None,
+            )
+        return tls, dictionary, auth.acl(self.run_id, speakers) if self.access_control else None
 
     # -------------------------------------------------------------- files
 
@@ -141,6 +176,9 @@ class Launcher:
             "router_open": self.router_open,
             "remote_robots": self.remote_ids,
             "secret": self.secret.hex(),
+            "auth": True,
+            "access_control": self.access_control,
+            "tls_ca": str(self.tls.ca) if self.tls is not None and auth.is_tls(self.endpoints[0]) else None,
         }
         write_run_json(self.run_dir, info)
 
@@ -163,7 +201,9 @@ class Launcher:
                     if not c.remote:
                         spawn(c, self.run_dir, self.s, method)
                 try:
-                    router = transport.open_session(transport.router_config(self.endpoints), timeout_s=0.0)
+                    router = transport.open_session(
+                        transport.router_config(self.endpoints, self.dictionary, self.acl, self.tls), timeout_s=0.0
+                    )
                 except Exception as exc:  # zenoh.ZError: e.g. the --listen address is taken
                     raise RunError(
                         f"cannot open the Zenoh router on {', '.join(self.endpoints)}: {transport.error_text(exc)}"
@@ -238,6 +278,20 @@ class Launcher:
         return rest
 
 
+def tls_args(args: argparse.Namespace) -> tuple[Any, Any, Any]:
+    """``--tls-cert``, ``--tls-key``, ``--tls-ca``, checked: readable PEM files, given together."""
+    cert = auth.check_file(getattr(args, "tls_cert", None), "TLS certificate (--tls-cert)")
+    key = auth.check_file(getattr(args, "tls_key", None), "TLS key (--tls-key)")
+    ca = auth.check_file(getattr(args, "tls_ca", None), "TLS CA certificate (--tls-ca)")
+    if (cert is None) != (key is None):
+        raise RunError("--tls-cert and --tls-key go together (the router's certificate chain and its key)")
+    if cert is not None and ca is None:
+        raise RunError("--tls-cert needs --tls-ca (the CA its chain ends in: the nodes check the router against it)")
+    if ca is not None and cert is None:
+        raise RunError("--tls-ca on the router side goes with --tls-cert and --tls-key")
+    return cert, key, ca
+
+
 def main(s: Any, args: argparse.Namespace, extra_kinds: tuple[str, ...] = ()) -> int:
     """``fleet run`` with ``--transport zenoh``: run the scenario, print the summary; the
     exit code (0, also when stopped by a signal; 1 if the run stalled)."""
@@ -245,5 +299,8 @@ def main(s: Any, args: argparse.Namespace, extra_kinds: tuple[str, ...] = ()) ->
         multihost.check_ids(args.robot_ids, s.run.robots, f"scenario {s.name}")
     if args.rate is not None and not args.rate > 0:
         raise RunError(f"--rate must be > 0, got {args.rate}")
+    tls_args(args)  # before the run directory is made
+    if getattr(args, "no_access_control", False) and args.listen:
+        raise RunError("--no-access-control is for runs on this host only: a --listen run keeps access control on")
     quiet_logging()
     return Launcher(s, args, extra_kinds).execute()

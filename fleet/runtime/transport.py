@@ -19,6 +19,7 @@ A sample that does not decode, does not belong on its key or has a bad stamp is 
 
 from __future__ import annotations
 
+import base64
 import hmac
 import json
 import logging
@@ -30,11 +31,13 @@ import struct
 import time
 from collections import Counter, OrderedDict
 from collections.abc import Iterable
+from pathlib import Path
 from typing import Any, NamedTuple
 
 import zenoh
 
 from fleet import nodes
+from fleet.runtime import auth
 from fleet.sim import cells
 from fleet.wire import keys
 from fleet.wire import messages as m
@@ -74,14 +77,38 @@ def _config(mode: str, listen: Iterable[str] = (), connect: Iterable[str] = ()) 
     return c
 
 
-def router_config(listen: Iterable[str]) -> zenoh.Config:
-    """The launcher's router: listens only on ``listen``, no scouting."""
-    return _config("router", listen=listen)
+def router_config(
+    listen: Iterable[str], dictionary: Path | None = None, acl: dict[str, Any] | None = None, tls: auth.Tls | None = None
+) -> zenoh.Config:
+    """The launcher's router: listens only on ``listen``, no scouting; with ``dictionary``
+    (``user:password`` lines) it admits only clients that authenticate, with ``acl``
+    (:func:`fleet.runtime.auth.acl`) it filters what they may do, with ``tls`` it holds
+    the certificate of its ``tls/`` endpoints."""
+    c = _config("router", listen=listen)
+    if dictionary is not None:
+        c.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(dictionary)))
+    if acl is not None:
+        c.insert_json5("access_control", json.dumps(acl))
+    if tls is not None and tls.cert is not None:
+        c.insert_json5("transport/link/tls/listen_certificate", json.dumps(str(tls.cert)))
+        c.insert_json5("transport/link/tls/listen_private_key", json.dumps(str(tls.key)))
+    return c
 
 
-def client_config(connect: Iterable[str]) -> zenoh.Config:
-    """A node process: a client of the run's router, listening nowhere."""
-    return _config("client", connect=connect)
+def client_config(
+    connect: Iterable[str], cred: auth.Credential | None = None, ca: Path | None = None, ca_pem: str | None = None
+) -> zenoh.Config:
+    """A node process or tool: a client of the run's router, listening nowhere; ``cred``:
+    its user and password; ``ca`` (a file) or ``ca_pem`` (its text): the certificate the
+    router's TLS certificate must chain to."""
+    c = _config("client", connect=connect)
+    if cred is not None:
+        c.insert_json5("transport/auth/usrpwd", json.dumps({"user": cred.user, "password": cred.password}))
+    if ca is not None:
+        c.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(str(ca)))
+    elif ca_pem is not None:
+        c.insert_json5("transport/link/tls/root_ca_certificate_base64", json.dumps(base64.b64encode(ca_pem.encode()).decode()))
+    return c
 
 
 def zenoh_logging() -> None:
@@ -526,12 +553,20 @@ def read_request_at(att: bytes | None) -> float | None:
     return t
 
 
-def send_control(msg: m.Message, *, connect: str, run: str, at_s: float | None = None) -> None:
+def send_control(
+    msg: m.Message,
+    *,
+    connect: str,
+    run: str,
+    at_s: float | None = None,
+    cred: auth.Credential | None = None,
+    ca: Path | None = None,
+) -> None:
     """Ask a running launcher to forward a control message (e.g. :class:`fleet.wire.messages.Impair`)
     to its nodes, at the next tick or at sim time ``at_s``.
 
     The launcher re-publishes it on the message's own topic inside the lockstep barrier, so
     every subscriber applies it at the same tick.
     """
-    with open_session(client_config([connect]), timeout_s=2.0) as session:
+    with open_session(client_config([connect], cred, ca), timeout_s=2.0) as session:
         session.put(key(run, keys.request_topic(m.topic_of(msg))), m.encode(msg), attachment=request_at(at_s))

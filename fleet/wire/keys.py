@@ -148,3 +148,17 @@ CAMERA_CONTROL = "control/camera"
 # matches it, so it cannot clash with any ``fleet/<run>/...`` key.
 RUN_INFO = f"{ROOT}/@run"
 LAUNCHER = "launcher"  # liveliness name of the router side's launcher: fleet/<run>/alive/launcher
+
+# ----------------------------------------------------------------------------- access control
+# What the router lets each participant publish (fleet.runtime.auth): a node its own topics,
+# a tool only requests; the launcher (the router itself) everything, the clock alone.
+TOOL_PUTS = (request_topic("control/**"),)
+
+
+def own_topics(node: str, nid: int, robot_id: int | None = None) -> tuple[str, ...]:
+    """The topic patterns node ``node`` (node id ``nid``) may publish on: under its name, its
+    ``Done`` and report, and for a vehicle (``robot_id``) its robot's topics."""
+    own = [f"{node}/**", CLOCK_DONE.format(robot_id=nid), RUNTIME_REPORT.format(robot_id=nid)]
+    if robot_id is not None:
+        own.append(SIM.format(robot_id=robot_id).rpartition("/")[0] + "/**")
+    return tuple(dict.fromkeys(own))

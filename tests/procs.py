@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import time
@@ -9,7 +10,8 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from fleet import scenario as sc
-from fleet.runtime import inproc
+from fleet.runtime import auth, inproc
+from fleet.runtime import transport as tr
 from fleet.wire import messages as m
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -35,6 +37,14 @@ def still_running(pids: Iterable[int], timeout_s: float = 0.0) -> list[int]:
         if not alive or time.monotonic() >= deadline:
             return alive
         time.sleep(0.05)
+
+
+def client_of(run_dir: Path, user: str = auth.TOOL, endpoint: str | None = None):  # -> zenoh.Config
+    """A client config for a running launcher's router, as ``user`` of its ``auth/``."""
+    info = json.loads((run_dir / "run.json").read_text())
+    cred = auth.read_credential(auth.credential_path(run_dir, user))
+    ca = Path(info["tls_ca"]) if info.get("tls_ca") else None
+    return tr.client_config([endpoint or info["endpoint"]], cred, ca)
 
 
 def inproc_sha(robots: int, duration_s: float, inject: dict[int, list[m.Message]] | None = None, **radio: float) -> str:

@@ -18,7 +18,7 @@ import pytest
 import zenoh
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from procs import inproc_sha
+from procs import client_of, inproc_sha
 from test_runtime_process import launched
 
 from fleet import plugins
@@ -131,8 +131,8 @@ class Hostile:
     """Subscribes to every key of the run and republishes mutated copies of what it hears on
     the same keys, and garbage on keys it makes up, until stopped (bounded: ``limit`` puts)."""
 
-    def __init__(self, endpoint: str, run: str, limit: int = 20_000):
-        self.endpoint, self.run, self.limit = endpoint, run, limit
+    def __init__(self, conf: zenoh.Config, run: str, limit: int = 20_000, listen: str = "fleet/**"):
+        self.conf, self.run, self.limit, self.listen = conf, run, limit, listen
         self.seen: deque[tuple[str, bytes, bytes | None]] = deque(maxlen=500)
         self.sent = {k: 0 for k in MUTATIONS}
         self.stop = threading.Event()
@@ -140,13 +140,13 @@ class Hostile:
 
     def _run(self) -> None:
         rnd = random.Random(7)
-        with tr.open_session(tr.client_config([self.endpoint])) as session:
+        with tr.open_session(self.conf) as session:
 
             def hear(sample: zenoh.Sample) -> None:
                 att = sample.attachment
                 self.seen.append((str(sample.key_expr), sample.payload.to_bytes(), att.to_bytes() if att is not None else None))
 
-            sub = session.declare_subscriber("fleet/**", hear)
+            sub = session.declare_subscriber(self.listen, hear)
             n = 0
             while not self.stop.is_set() and n < self.limit:
                 if not self.seen:
@@ -176,10 +176,11 @@ class Hostile:
 @pytest.mark.slow
 @pytest.mark.parametrize("clock", ["lockstep", "realtime"])
 def test_a_hostile_client_crashes_nothing(tmp_path, clock):
-    with launched(tmp_path, "--robots", "4", "--duration-s", "8", "--clock", clock, "--no-record") as run:
+    """Access control off (an authenticated client may put on any key): the decoders face it all."""
+    with launched(tmp_path, "--robots", "4", "--duration-s", "8", "--clock", clock, "--no-record", "--no-access-control") as run:
         info = run.info()
         pids = run.child_pids()
-        with Hostile(info["endpoint"], info["run"]) as h:
+        with Hostile(client_of(run.dir), info["run"]) as h:
             rc = run.wait(300)
         assert rc == 0, run.err()[-3000:]
         summ = run.summary()
@@ -193,3 +194,23 @@ def test_a_hostile_client_crashes_nothing(tmp_path, clock):
     if clock == "lockstep":  # signed samples: only exact copies get through, and they change nothing
         assert summ["trajectory_sha256"] == inproc_sha(4, 8.0)
         assert "unsigned" in summ["malformed_by_cause"]
+
+
+@pytest.mark.slow
+def test_a_hostile_robot_changes_nothing_under_access_control(tmp_path):
+    """Access control on, the hostile client holding robot 0's credential: the router refuses
+    its puts on every other key, robot 0's own keys get only unsigned garbage (dropped) and
+    exact replays; the lockstep trajectory is the one without it. (It listens on the run's
+    keys: the router does not let it subscribe to ``fleet/**``.)"""
+    with launched(tmp_path, "--robots", "4", "--duration-s", "8", "--no-record") as run:
+        info = run.info()
+        with Hostile(client_of(run.dir, "robot-0"), info["run"], listen=f"fleet/{info['run']}/**") as h:
+            rc = run.wait(300)
+        assert rc == 0, run.err()[-3000:]
+        summ = run.summary()
+    assert sum(h.sent.values()) > 100, h.sent
+    assert summ["crashed_nodes"] == "" and summ["ticks_completed"] == round(8 / 0.05)
+    assert summ["trajectory_sha256"] == inproc_sha(4, 8.0)
+    causes = summ["malformed_by_cause"]
+    assert "unsigned" in causes  # its own keys: through the router, refused by the signature
+    assert "foreign key" not in causes and "no message type for this topic" not in causes  # made-up keys: refused by the router

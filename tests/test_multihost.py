@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from procs import LAUNCH, TICK_S, LauncherProcess
+from procs import LAUNCH, TICK_S, LauncherProcess, client_of
 from procs import inproc_sha as _inproc_sha
 from procs import running as _running
 from procs import still_running as _alive
@@ -191,7 +191,8 @@ def test_a_run_split_across_two_hosts_is_the_single_host_run(hosts, sides):
         ["ch4-flock-30", "--robots", "10", "--duration-s", "10", "--no-record", "--listen", endpoint, "--robot-ids", "0-4"],
         netns=hosts.a,
     )
-    remote = sides("b", ["--connect", endpoint, "--robot-ids", "5-9"], netns=hosts.b)
+    router.run_json()
+    remote = sides("b", ["--connect", endpoint, "--robot-ids", "5-9", *_join(router)], netns=hosts.b)
     want = _inproc_sha(10, 10.0)
     assert router.wait() == 0, router.err()
     assert remote.wait() == 0, remote.err()
@@ -214,10 +215,16 @@ def test_a_run_split_across_two_hosts_is_the_single_host_run(hosts, sides):
 # ----------------------------------------------------------------------------- faults (loopback)
 
 
-def _wait_tick(endpoint: str, run: str, k: int, timeout_s: float = 120.0) -> None:
+def _join(router: Side) -> list[str]:
+    """The connecting side's ``--join``: the router side's join file (once its router is open)."""
+    router.run_json()
+    return ["--join", str(router.dir / "join.json")]
+
+
+def _wait_tick(router: Side, run: str, k: int, timeout_s: float = 120.0) -> None:
     from fleet.wire.runtime import Tick
 
-    with tr.open_session(tr.client_config([endpoint])) as session:
+    with tr.open_session(client_of(router.dir)) as session:
         bus = tr.Bus(session, run)
         bus.subscribe(keys.CLOCK_TICK)
         deadline = time.monotonic() + timeout_s
@@ -234,12 +241,12 @@ def test_remote_robots_that_vanish_are_reported_crashed(sides):
     robots crashed (supervision by liveliness) and completes the run with the others."""
     endpoint = tr.free_endpoint()
     router = sides("a", ["--robots", "4", "--duration-s", "30", "--no-record", "--listen", endpoint, "--robot-ids", "0-1"])
-    killed = sides("b", ["--connect", endpoint, "--robot-ids", "2"])
-    stopped = sides("c", ["--connect", endpoint, "--robot-ids", "3"])
+    killed = sides("b", ["--connect", endpoint, "--robot-ids", "2", *_join(router)])
+    stopped = sides("c", ["--connect", endpoint, "--robot-ids", "3", *_join(router)])
     info = router.run_json()
     killed.run_json()
     stopped.run_json()
-    _wait_tick(endpoint, info["run"], 40)
+    _wait_tick(router, info["run"], 40)
     killed.proc.kill()
     killed.wait()
     assert _alive(killed.child_pids(), 10.0) == []  # died with its launcher (parent-death signal)
@@ -259,10 +266,10 @@ def test_remote_robots_that_vanish_are_reported_crashed(sides):
 def test_the_connecting_side_stops_its_robots_when_the_router_side_dies(sides):
     endpoint = tr.free_endpoint()
     router = sides("a", ["--robots", "3", "--duration-s", "3000", "--no-record", "--listen", endpoint, "--robot-ids", "0"])
-    remote = sides("b", ["--connect", endpoint, "--robot-ids", "1-2"])
+    remote = sides("b", ["--connect", endpoint, "--robot-ids", "1-2", *_join(router)])
     info = router.run_json()
     remote.run_json()
-    _wait_tick(endpoint, info["run"], 40)
+    _wait_tick(router, info["run"], 40)
     router.proc.kill()
     router.wait()
     assert remote.wait(60) == 1, remote.err()  # the run ended before its robots finished

@@ -16,7 +16,7 @@ from typing import Any
 
 import pytest
 from acceptance import assert_flocks_safely
-from procs import LAUNCH, TICK_S, LauncherProcess
+from procs import LAUNCH, TICK_S, LauncherProcess, client_of
 from procs import inproc_sha as _inproc_sha
 from procs import running as _running
 
@@ -93,13 +93,14 @@ def _gone(pids: dict[str, int], timeout_s: float = 10.0) -> list[str]:
         time.sleep(0.05)
 
 
-def _wait_tick(info: dict[str, Any], k: int, timeout_s: float = 120.0) -> int:
+def _wait_tick(run: Launched, k: int, timeout_s: float = 120.0) -> int:
     """Listen to the run until a tick >= k (or the start message) goes by. A robot's truth of
     tick >= k counts too: the realtime clock's one start message may go by before this
     client has subscribed."""
     from fleet.wire.runtime import Tick
 
-    with tr.open_session(tr.client_config([info["endpoint"]])) as session:
+    info = run.info()
+    with tr.open_session(client_of(run.dir)) as session:
         bus = tr.Bus(session, info["run"])
         bus.subscribe(keys.CLOCK_TICK)
         bus.subscribe(keys.ROBOT_TRUTH)
@@ -177,7 +178,7 @@ def test_sigint_stops_everything_and_still_summarises(tmp_path):
     with launched(tmp_path, "--robots", "4", "--duration-s", "120", "--no-record") as run:
         info = run.info()
         pids = run.child_pids()
-        _wait_tick(info, 30)
+        _wait_tick(run, 30)
         # a node runs Zenoh on one worker thread (process.NODE_ZENOH_RUNTIME): 5 threads, not 9
         if "ZENOH_RUNTIME" not in os.environ:  # a user's own setting wins
             assert len(os.listdir(f"/proc/{pids['robot/0']}/task")) <= 6
@@ -197,7 +198,7 @@ def test_sigterm_in_realtime_stops_everything(tmp_path):
     with launched(tmp_path, "--robots", "3", "--duration-s", "60", "--clock", "realtime", "--no-record") as run:
         info = run.info()
         pids = run.child_pids()
-        _wait_tick(info, 0)
+        _wait_tick(run, 0)
         time.sleep(1.0)
         run.proc.send_signal(signal.SIGTERM)
         assert run.wait(60) == 0, run.err()
@@ -222,7 +223,7 @@ def test_sigkill_of_the_launcher_takes_the_children_down(tmp_path):
         info = run.info()
         pids = run.child_pids()
         assert len(pids) == 5
-        _wait_tick(info, 0)
+        _wait_tick(run, 0)
         run.proc.kill()
         run.proc.wait()
         assert _gone(pids) == []
@@ -235,7 +236,7 @@ def test_a_robot_killed_mid_run_does_not_stop_the_others(tmp_path):
     with launched(tmp_path, "--robots", "5", "--duration-s", "20", "--no-record") as run:
         info = run.info()
         pids = run.child_pids()
-        _wait_tick(info, 40)
+        _wait_tick(run, 40)
         os.kill(pids["robot/2"], signal.SIGKILL)
         assert run.wait() == 0, run.err()
         summ = run.summary()
@@ -246,10 +247,11 @@ def test_a_robot_killed_mid_run_does_not_stop_the_others(tmp_path):
 
 
 def test_malformed_payloads_on_robot_topics_are_counted_and_dropped(tmp_path):
+    """The bus's own checks (access control off: any authenticated client may put anywhere)."""
     good = m.SimState(1, 1, 0.05, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
-    with launched(tmp_path, "--robots", "4", "--duration-s", "20", "--no-record") as run:
+    with launched(tmp_path, "--robots", "4", "--duration-s", "20", "--no-record", "--no-access-control") as run:
         info = run.info()
-        with tr.open_session(tr.client_config([info["endpoint"]])) as session:
+        with tr.open_session(client_of(run.dir)) as session:
             bus = tr.Bus(session, info["run"])
             while run.proc.poll() is None:
                 bus.put_raw("robot/1/sim", b"\x01\x01not a state", tr.stamp(3))

@@ -16,7 +16,15 @@ from fleet.wire import messages as m
 
 
 def _send(what: str, msg: Any, args: argparse.Namespace) -> str:
-    endpoint, run = control.send(msg, run_dir=args.run_dir, connect=args.connect, run=args.run, at_s=args.at_s)
+    endpoint, run = control.send(
+        msg,
+        run_dir=args.run_dir,
+        connect=args.connect,
+        run=args.run,
+        at_s=args.at_s,
+        credentials=args.credentials,
+        tls_ca=args.tls_ca,
+    )
     when = "at the next tick" if args.at_s is None else f"at t = {args.at_s:g} s"
     return f"sent to run {run} ({endpoint}), applied {when}: {what}"
 
@@ -67,6 +75,8 @@ def _reach(p: argparse.ArgumentParser) -> None:
     p.add_argument("--run-dir", type=Path, help="the run's directory (default: the newest live run in runs/)")
     p.add_argument("--connect", help="the run's router endpoint, e.g. tcp/127.0.0.1:7447 (default: from run.json)")
     p.add_argument("--run", help="the run id (default: from run.json)")
+    p.add_argument("--credentials", type=Path, help="the tool's credentials (default: the run's auth/tool.json)")
+    p.add_argument("--tls-ca", type=Path, help="the CA of the router's TLS certificate (default: from run.json)")
 
 
 def register(sub: Any) -> None:

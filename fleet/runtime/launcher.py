@@ -150,7 +150,7 @@ class Launcher:
                 self.run_dir,
                 self.run_id,
                 self.endpoints,
-                [c for u, c in creds.items() if u in remote_users],
+                [c for u, c in creds.items() if u in remote_users | {auth.TOOL}],
                 tls.ca if tls is not None else None,
             )
         return tls, dictionary, auth.acl(self.run_id, speakers) if self.access_control else None

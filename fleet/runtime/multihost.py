@@ -37,7 +37,7 @@ import zenoh
 
 from fleet import nodes
 from fleet.analysis import summary as report
-from fleet.runtime import RunError, transport
+from fleet.runtime import RunError, auth, transport
 from fleet.runtime.children import Child, Signals, quiet_logging, say, spawn, spawn_method, stop_children
 from fleet.runtime.rundesc import RunInfo, fetch, parse
 from fleet.runtime.rundir import log_name, new_run_dir, write_run_json
@@ -124,21 +124,38 @@ def check_connect_args(args: argparse.Namespace) -> str:
     if args.viewer or args.rerun_url:
         raise RunError("the router side makes the recording: drop --viewer/--rerun-url on the connecting side")
     check_ids(args.robot_ids)
+    if getattr(args, "tls_cert", None) or getattr(args, "tls_key", None) or getattr(args, "no_access_control", False):
+        raise RunError("--tls-cert, --tls-key and --no-access-control are for the router side: drop them with --connect")
     return endpoint
+
+
+def join_args(args: argparse.Namespace, endpoint: str) -> tuple[auth.Join | None, str | None]:
+    """``--join`` and ``--tls-ca`` of the connecting side, read and checked: the join file and
+    the router's CA certificate (PEM text); a one-line error if they are unreadable or a
+    ``tls/`` endpoint has no CA to check the router against."""
+    join = auth.read_join(args.join) if getattr(args, "join", None) is not None else None
+    ca_file = auth.check_file(getattr(args, "tls_ca", None), "TLS CA certificate (--tls-ca)")
+    ca_pem = ca_file.read_text() if ca_file is not None else join.ca_pem if join is not None else None
+    if auth.is_tls(endpoint) and ca_pem is None:
+        raise RunError(f"{endpoint} is a TLS endpoint: give --join FILE (the router side's join.json) or --tls-ca FILE")
+    return join, ca_pem
 
 
 def connect_main(args: argparse.Namespace) -> int:
     """``fleet run --connect ENDPOINT --robot-ids IDS``: run these robots of a remote run."""
     endpoint = check_connect_args(args)
+    join, ca_pem = join_args(args, endpoint)
     quiet_logging()
-    return Remote(args, endpoint).execute()
+    return Remote(args, endpoint, join, ca_pem).execute()
 
 
 class Remote:
     """The connecting side of a split run; :meth:`execute` returns the exit code."""
 
-    def __init__(self, args: argparse.Namespace, endpoint: str):
+    def __init__(self, args: argparse.Namespace, endpoint: str, join: auth.Join | None = None, ca_pem: str | None = None):
         self.args, self.endpoint = args, endpoint
+        self.join, self.ca_pem = join, ca_pem
+        self.cred = join.credentials[auth.REMOTE] if join is not None else None
         self.ids = sorted(args.robot_ids)  # checked by check_connect_args
         self.wait_s = args.wait_s if args.wait_s is not None else CONNECT_WAIT_S
         self.signals = Signals(lambda: self.children)
@@ -150,7 +167,7 @@ class Remote:
     def execute(self) -> int:
         with self.signals.installed():
             say(f"asking {self.endpoint} for its run (up to {self.wait_s:g} s)")
-            got = fetch(self.endpoint, self.wait_s, lambda: self.signals.interrupted)
+            got = fetch(self.endpoint, self.wait_s, lambda: self.signals.interrupted, self.cred, self.ca_pem)
             if got is None:
                 say("interrupted before connecting")
                 return 0
@@ -166,6 +183,8 @@ class Remote:
                 f"run {info.run} at {self.endpoint} has already started; remote robots must connect before its first tick"
             )
         check_ids(self.ids, info.s.run.robots, f"run {info.run}")
+        if self.join is not None and self.join.run != info.run:
+            raise RunError(f"--join is for run {self.join.run}, but the router at {self.endpoint} runs {info.run}")
         theirs = [i for i in self.ids if i in info.router_ids]
         if theirs:
             waits = id_ranges(info.remote_ids) or "none"
@@ -190,6 +209,16 @@ class Remote:
             name = nodes.node_name(nid)
             self.children.append(Child(vehicle.name, i, nid, name, self.run_dir / log_name(name), vehicle=True))
         self.by_name = {c.name: c for c in self.children}
+        self.tls_ca = None
+        if self.join is not None:  # each robot's credential (and the tools'), as on the router side
+            users = [auth.user_of(c.name) for c in self.children] + [auth.TOOL]
+            missing = [u for u in users[:-1] if u not in self.join.credentials]
+            if missing:
+                raise RunError(f"--join holds no credentials for {', '.join(missing)} (the router side does not wait for them)")
+            auth.write_credentials(self.run_dir, [self.join.credentials[u] for u in users if u in self.join.credentials])
+        if self.ca_pem is not None:
+            self.tls_ca = auth.auth_dir(self.run_dir) / "ca.pem"
+            self.tls_ca.write_text(self.ca_pem)
         self.write_run_json(router_open=False)
 
     def write_run_json(self, router_open: bool) -> None:
@@ -211,6 +240,8 @@ class Remote:
             "robot_ids": self.ids,
             "router_robot_ids": list(info.router_ids),
             "secret": info.secret,
+            "auth": self.join is not None,
+            "tls_ca": str(self.tls_ca) if self.tls_ca is not None else None,
         }
 
         write_run_json(self.run_dir, d)
@@ -240,7 +271,9 @@ class Remote:
         """Until every robot process has exited, a signal came, or the launcher is gone."""
 
         try:
-            session = transport.open_session(transport.client_config([self.endpoint]), timeout_s=10.0)
+            session = transport.open_session(
+                transport.client_config([self.endpoint], self.cred, ca_pem=self.ca_pem), timeout_s=10.0
+            )
         except zenoh.ZError:
             say(f"error: the router at {self.endpoint} is gone")
             self.router_gone = True

@@ -210,15 +210,20 @@ def serve(session: Any, launcher: Any) -> list[Any]:
 # ----------------------------------------------------------------------------- fetching it
 
 
-def _fetch(endpoint: str, timeout_s: float) -> dict[str, Any]:
+def _fetch(endpoint: str, timeout_s: float, cred: Any = None, ca_pem: str | None = None) -> dict[str, Any]:
     """Query the router at ``endpoint`` for the description, retrying for ``timeout_s``;
     also list the run's live nodes. ``{"payload": base64, "alive": [names]}`` or ``{"error": msg}``."""
 
     deadline = time.monotonic() + timeout_s
     try:
-        session = transport.open_session(transport.client_config([endpoint]), timeout_s=timeout_s)
+        session = transport.open_session(transport.client_config([endpoint], cred, ca_pem=ca_pem), timeout_s=timeout_s)
     except zenoh.ZError:
-        return {"error": f"no router answers at {endpoint} (waited {timeout_s:g} s; is the router side running?)"}
+        why = (
+            "is the router side running, and is --join its join.json?"
+            if cred is not None
+            else "is the router side running? give --join FILE, its join.json"
+        )
+        return {"error": f"no router answers at {endpoint} or it refused this side (waited {timeout_s:g} s; {why})"}
     with session:
         payload = None
         while payload is None:
@@ -246,7 +251,9 @@ def _fetch(endpoint: str, timeout_s: float) -> dict[str, Any]:
     return {"payload": base64.b64encode(payload).decode(), "alive": alive}
 
 
-def _fetch_forked(endpoint: str, timeout_s: float, stopped: Callable[[], bool]) -> dict[str, Any] | None:
+def _fetch_forked(
+    endpoint: str, timeout_s: float, stopped: Callable[[], bool], cred: Any = None, ca_pem: str | None = None
+) -> dict[str, Any] | None:
     """:func:`_fetch` in a short-lived forked helper, so that this process opens no Zenoh
     session before it forks its robots (a fork after ``zenoh.open`` hangs, even once the
     session is closed). None if ``stopped()`` became true meanwhile."""
@@ -263,7 +270,7 @@ def _fetch_forked(endpoint: str, timeout_s: float, stopped: Callable[[], bool]) 
                 signal.signal(sig, signal.SIG_DFL)
             die_with_parent(parent)
             try:
-                res = _fetch(endpoint, timeout_s)
+                res = _fetch(endpoint, timeout_s, cred, ca_pem)
             except Exception as exc:
                 res = {"error": f"cannot query {endpoint}: {transport.error_text(exc)}"}
             view = memoryview(json.dumps(res).encode())
@@ -302,10 +309,20 @@ def _fetch_forked(endpoint: str, timeout_s: float, stopped: Callable[[], bool]) 
         return {"error": f"cannot query {endpoint}: the query helper failed"}
 
 
-def fetch(endpoint: str, timeout_s: float, stopped: Callable[[], bool] = lambda: False) -> tuple[bytes, list[str]] | None:
+def fetch(
+    endpoint: str,
+    timeout_s: float,
+    stopped: Callable[[], bool] = lambda: False,
+    cred: Any = None,
+    ca_pem: str | None = None,
+) -> tuple[bytes, list[str]] | None:
     """(description bytes, names of the run's live nodes) from the router at ``endpoint``; a
-    one-line :class:`RunError` if none answers in ``timeout_s``; None if ``stopped()`` meanwhile."""
-    res = _fetch(endpoint, timeout_s) if zenoh_threads() else _fetch_forked(endpoint, timeout_s, stopped)
+    one-line :class:`RunError` if none answers in ``timeout_s``; None if ``stopped()`` meanwhile.
+    ``cred``: the connecting side's credential; ``ca_pem``: the router's CA certificate."""
+    if zenoh_threads():
+        res = _fetch(endpoint, timeout_s, cred, ca_pem)
+    else:
+        res = _fetch_forked(endpoint, timeout_s, stopped, cred, ca_pem)
     if res is None:
         return None
     if "error" in res:

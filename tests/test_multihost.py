@@ -9,6 +9,7 @@ import json
 import os
 import shutil
 import signal
+import stat
 import subprocess
 import sys
 import time
@@ -18,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+import zenoh
 from procs import LAUNCH, TICK_S, LauncherProcess, client_of
 from procs import inproc_sha as _inproc_sha
 from procs import running as _running
@@ -25,7 +27,7 @@ from procs import still_running as _alive
 
 from fleet import cli
 from fleet import scenario as sc
-from fleet.runtime import multihost, rundesc
+from fleet.runtime import auth, multihost, rundesc
 from fleet.runtime import transport as tr
 from fleet.wire import keys
 
@@ -400,3 +402,37 @@ def test_bad_multihost_arguments_are_one_line_and_exit_2(tmp_path, monkeypatch, 
     err = capsys.readouterr().err
     assert words in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert not (tmp_path / "runs").exists()
+
+
+# ----------------------------------------------------------------------------- TLS (loopback)
+
+
+def test_a_tls_split_run_works_and_a_plain_tcp_client_cannot_join(sides):
+    """``--listen tls/...``: the launcher makes a CA for the run and a certificate for its
+    address, the connecting side checks the router against the CA in join.json; the run is
+    the single-host run. Neither plain tcp on that port, nor TLS without the CA, nor TLS with
+    the CA but no credential gets a session."""
+    port = tr.free_endpoint().rsplit(":", 1)[1]
+    endpoint = f"tls/127.0.0.1:{port}"
+    router = sides("a", ["--robots", "4", "--duration-s", "5", "--no-record", "--listen", endpoint, "--robot-ids", "0-1"])
+    info = router.run_json()
+    join = json.loads((router.dir / "join.json").read_text())
+    assert stat.S_IMODE((router.dir / "join.json").stat().st_mode) == 0o600
+    assert sorted(join["credentials"]) == ["remote", "robot-2", "robot-3", "tool"] and "BEGIN CERTIFICATE" in join["ca_pem"]
+    assert info["tls_ca"] and "secret" not in join
+    ca = router.dir / "auth" / "ca.pem"
+    cred = auth.Credential("robot-2", join["credentials"]["robot-2"])
+    for conf in (
+        tr.client_config([f"tcp/127.0.0.1:{port}"], cred),
+        tr.client_config([endpoint], cred),  # no CA: the router's certificate is not trusted
+        tr.client_config([endpoint], None, ca),  # no credential
+    ):
+        with pytest.raises(zenoh.ZError):
+            zenoh.open(conf).close()
+    remote = sides("b", ["--connect", endpoint, "--robot-ids", "2-3", *_join(router)])
+    assert router.wait() == 0, router.err()
+    assert remote.wait() == 0, remote.err()
+    summ, local = router.summary(), remote.summary()
+    assert summ["trajectory_sha256"] == _inproc_sha(4, 5.0) and summ["robots_crashed"] == 0
+    assert local["robots_finished"] == 2
+    assert json.loads((remote.dir / "run.json").read_text())["tls_ca"]

@@ -176,7 +176,7 @@ def test_exec_spawned_children_give_the_same_run(tmp_path):
 
 def test_sigint_stops_everything_and_still_summarises(tmp_path):
     with launched(tmp_path, "--robots", "4", "--duration-s", "120", "--no-record") as run:
-        info = run.info()
+        run.info()
         pids = run.child_pids()
         _wait_tick(run, 30)
         # a node runs Zenoh on one worker thread (process.NODE_ZENOH_RUNTIME): 5 threads, not 9
@@ -196,7 +196,7 @@ def test_sigint_stops_everything_and_still_summarises(tmp_path):
 
 def test_sigterm_in_realtime_stops_everything(tmp_path):
     with launched(tmp_path, "--robots", "3", "--duration-s", "60", "--clock", "realtime", "--no-record") as run:
-        info = run.info()
+        run.info()
         pids = run.child_pids()
         _wait_tick(run, 0)
         time.sleep(1.0)
@@ -220,7 +220,7 @@ def test_sigterm_in_realtime_stops_everything(tmp_path):
 
 def test_sigkill_of_the_launcher_takes_the_children_down(tmp_path):
     with launched(tmp_path, "--robots", "3", "--duration-s", "60", "--clock", "realtime", "--no-record") as run:
-        info = run.info()
+        run.info()
         pids = run.child_pids()
         assert len(pids) == 5
         _wait_tick(run, 0)
@@ -234,7 +234,7 @@ def test_sigkill_of_the_launcher_takes_the_children_down(tmp_path):
 
 def test_a_robot_killed_mid_run_does_not_stop_the_others(tmp_path):
     with launched(tmp_path, "--robots", "5", "--duration-s", "20", "--no-record") as run:
-        info = run.info()
+        run.info()
         pids = run.child_pids()
         _wait_tick(run, 40)
         os.kill(pids["robot/2"], signal.SIGKILL)

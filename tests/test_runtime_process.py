@@ -21,6 +21,7 @@ from procs import inproc_sha as _inproc_sha
 from procs import running as _running
 
 from fleet import scenario as sc
+from fleet.runtime import control
 from fleet.runtime import transport as tr
 from fleet.wire import keys
 from fleet.wire import messages as m
@@ -151,8 +152,8 @@ def test_thirty_robot_processes_complete_ch4_flock_30_and_meet_its_acceptance(tm
 def test_live_impair_applies_at_its_tick_like_inproc_inject(tmp_path):
     imp = m.Impair(loss=0.5, latency_ms=100.0)
     with launched(tmp_path, "--robots", "5", "--duration-s", "10", "--no-record") as run:
-        info = run.info()
-        tr.send_control(imp, connect=info["endpoint"], run=info["run"], at_s=2.0)
+        run.info()
+        control.send(imp, run_dir=run.dir, connect=None, run=None, at_s=2.0)  # as the run's tool
         assert run.wait() == 0, run.err()
         summ = run.summary()
     assert summ["live_changes"] == 1

@@ -9,7 +9,8 @@ the children's presence and crashes, ``drivers``: the clock loops, ``collector``
 the nodes' reports and the summary, ``outcome``: how the run went), ``progress`` (the
 status line),
 ``multihost`` (one run split across machines) with ``rundesc`` (its run description), ``inproc`` (the in-memory bus, lockstep) and
-``control`` (tools that reach a running fleet). The runtime builds nodes only through
+``control`` (tools that reach a running fleet), ``auth`` (who may speak: credentials, the router's
+access control, TLS). The runtime builds nodes only through
 :mod:`fleet.nodes` and never names a node kind.
 """
 

@@ -202,8 +202,8 @@ def is_tls(endpoint: str) -> bool:
 
 
 def endpoint_host(endpoint: str) -> str:
-    """The host of ``proto/host:port`` (``[v6]`` without brackets)."""
-    addr = endpoint.split("/", 1)[1].split("#")[0].split("?")[0]
+    """The host of ``proto/host:port`` (``[v6]`` without brackets; ``""`` if it has none)."""
+    addr = endpoint.partition("/")[2].split("#")[0].split("?")[0]
     return addr.rpartition(":")[0].strip("[]")
 
 
@@ -234,7 +234,7 @@ def new_ca(run_dir: Path, hosts: Iterable[str]) -> Tls:
     )
     key = ec.generate_private_key(ec.SECP256R1())
     names: list[x509.GeneralName] = []
-    for h in dict.fromkeys(hosts):
+    for h in dict.fromkeys([h for h in hosts if h] or ["localhost"]):
         try:
             names.append(x509.IPAddress(ipaddress.ip_address(h)))
         except ValueError:

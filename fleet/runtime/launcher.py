@@ -3,7 +3,10 @@
 One launcher process is the fabric and the conductor of a run:
 
 * it opens the run's Zenoh **router** on ``tcp/127.0.0.1:<free port>`` (or ``--listen``) and
-  writes ``run.json`` and ``scenario.json`` into the run directory;
+  writes ``run.json`` and ``scenario.json`` into the run directory; the router admits only
+  the run's processes, each with a password of its own, and lets each put only under its
+  own keys (:mod:`fleet.runtime.auth`; ``auth/`` in the run directory, ``join.json`` for
+  the connecting sides of a split run; TLS with a CA of the run's own for ``tls/`` endpoints);
 * it starts one process per node (target, positioning, each robot, and the recorder unless
   ``--no-record``; :mod:`fleet.runtime.host`), each a client of the router, in its own process
   group, a little nicer than the launcher, logging to ``<run-dir>/<node>.log``; children
@@ -137,6 +140,9 @@ class Launcher:
             tls = auth.Tls(ca, cert, key)
         elif tls_endpoints:
             tls = auth.new_ca(self.run_dir, [auth.endpoint_host(e) for e in tls_endpoints])
+        clear = [e for e in self.args.listen if not auth.is_tls(e) and not auth.endpoint_host(e).startswith("127.")]
+        if clear:
+            say(f"warning: {', '.join(clear)} is not TLS: this run travels in clear (listen on tls/<address>:<port>)")
         speakers = [auth.node_speaker(c.name, c.nid, c.index if c.vehicle else None) for c in self.children]
         speakers.append(auth.tool_speaker())
         if self.remote_ids:
@@ -300,6 +306,8 @@ def main(s: Any, args: argparse.Namespace, extra_kinds: tuple[str, ...] = ()) ->
     if args.rate is not None and not args.rate > 0:
         raise RunError(f"--rate must be > 0, got {args.rate}")
     tls_args(args)  # before the run directory is made
+    if getattr(args, "join", None) is not None:
+        raise RunError("--join is for the connecting side (with --connect); the router side writes join.json")
     if getattr(args, "no_access_control", False) and args.listen:
         raise RunError("--no-access-control is for runs on this host only: a --listen run keeps access control on")
     quiet_logging()

@@ -186,3 +186,24 @@ def test_the_access_control_denies_by_default_and_names_every_participant():
         "tool": ["fleet/r/request/control/**"],
     }
     assert not any("clock/tick" in k or k.endswith("control/impair") for ks in by_user.values() for k in ks)
+
+
+def test_a_node_declares_only_its_own_liveliness_token(tmp_path):
+    """Robot 0 cannot pass for robot 1 or the launcher in the supervisor's eyes: the router
+    drops those tokens; its own one, declared last on the same link, arrives."""
+    speakers = [auth.node_speaker("robot/0", 2, 0), auth.node_speaker("robot/1", 3, 1)]
+    creds = auth.new_credentials(sp.user for sp in speakers)
+    ep = tr.free_endpoint()
+    conf = tr.router_config([ep], auth.write_dictionary(tmp_path, creds.values()), auth.acl("r", speakers))
+    seen: list[str] = []
+    with tr.open_session(conf, timeout_s=0.0) as router:
+        sub = router.liveliness().declare_subscriber("fleet/r/alive/**", lambda s: seen.append(str(s.key_expr)))
+        with tr.open_session(tr.client_config([ep], creds["robot-0"])) as robot:
+            tokens = [robot.liveliness().declare_token(keys.liveliness_key("r", n)) for n in ("robot/1", "launcher", "robot/0")]
+            deadline = time.monotonic() + 30
+            while "fleet/r/alive/robot/0" not in seen and time.monotonic() < deadline:
+                time.sleep(0.02)
+            for t in tokens:
+                t.undeclare()
+        sub.undeclare()
+    assert seen[:1] == ["fleet/r/alive/robot/0"] and "fleet/r/alive/robot/1" not in seen and "fleet/r/alive/launcher" not in seen

@@ -9,8 +9,9 @@ remote robot whose token vanishes before its final ``Done`` has crashed. Through
 :func:`fleet.runtime.rundesc.serve` it answers queries on :data:`fleet.wire.keys.RUN_INFO`
 with the run description and declares its own liveliness token (:data:`fleet.wire.keys.LAUNCHER`).
 
-**Connecting side** (``python launch.py --connect tcp/<router address>:7447 --robot-ids 10-19``):
-:func:`connect_main` fetches the description (:func:`fleet.runtime.rundesc.fetch`, retried
+**Connecting side** (``python launch.py --connect tls/<router address>:7447 --join join.json
+--robot-ids 10-19``): with the router side's ``join.json`` (its robots' credentials, the
+router's CA: :mod:`fleet.runtime.auth`) :func:`connect_main` fetches the description (:func:`fleet.runtime.rundesc.fetch`, retried
 for ``--wait-s``, default :data:`CONNECT_WAIT_S`), checks it (:func:`fleet.runtime.rundesc.parse`:
 format, project version, message codec, scenario) and the robot ids, writes ``run.json`` and ``scenario.json`` into its own
 run directory, starts its robot processes as clients of the remote router and supervises

@@ -82,7 +82,8 @@ class RunInfo:
     router_ids: tuple[int, ...]  # the robots the router side runs itself
     remote_ids: tuple[int, ...]  # the robots it waits for
     started: bool  # tick 0 has gone: too late to join
-    secret: str  # the run's signing key (hex): the connecting side's nodes sign with it too
+    secret: str  # the run's signing key (hex): the connecting side's nodes sign with it too (only
+    # the connecting side's ``remote`` user may ask for the description: fleet.runtime.auth.acl)
 
 
 def describe(

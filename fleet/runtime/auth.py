@@ -160,7 +160,7 @@ def acl(run: str, speakers: Iterable[Speaker]) -> dict[str, Any]:
     """The router's ``access_control`` configuration: deny by default, allow each speaker
     what it needs (see the module docstring)."""
     speakers = list(speakers)
-    everyone = [key_expr for key_expr in (keys.key(run, "**"), keys.RUN_INFO)]
+    everyone = [keys.key(run, "**"), keys.RUN_INFO]
     rules: list[dict[str, Any]] = [
         _rule("read", _READ, "ingress", [keys.key(run, "**")]),
         _rule("hear", _EGRESS, "egress", everyone),

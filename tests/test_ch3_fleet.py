@@ -6,6 +6,7 @@ in-process one, the design checks at load, and the seams the kind plugs into.
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from functools import cache

@@ -9,6 +9,7 @@ import json
 import os
 import shutil
 import signal
+import stat
 import subprocess
 import sys
 import time
@@ -18,14 +19,15 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from procs import LAUNCH, TICK_S, LauncherProcess
+import zenoh
+from procs import LAUNCH, TICK_S, LauncherProcess, client_of
 from procs import inproc_sha as _inproc_sha
 from procs import running as _running
 from procs import still_running as _alive
 
 from fleet import cli
 from fleet import scenario as sc
-from fleet.runtime import multihost, rundesc
+from fleet.runtime import auth, multihost, rundesc
 from fleet.runtime import transport as tr
 from fleet.wire import keys
 
@@ -191,7 +193,8 @@ def test_a_run_split_across_two_hosts_is_the_single_host_run(hosts, sides):
         ["ch4-flock-30", "--robots", "10", "--duration-s", "10", "--no-record", "--listen", endpoint, "--robot-ids", "0-4"],
         netns=hosts.a,
     )
-    remote = sides("b", ["--connect", endpoint, "--robot-ids", "5-9"], netns=hosts.b)
+    router.run_json()
+    remote = sides("b", ["--connect", endpoint, "--robot-ids", "5-9", *_join(router)], netns=hosts.b)
     want = _inproc_sha(10, 10.0)
     assert router.wait() == 0, router.err()
     assert remote.wait() == 0, remote.err()
@@ -214,10 +217,16 @@ def test_a_run_split_across_two_hosts_is_the_single_host_run(hosts, sides):
 # ----------------------------------------------------------------------------- faults (loopback)
 
 
-def _wait_tick(endpoint: str, run: str, k: int, timeout_s: float = 120.0) -> None:
+def _join(router: Side) -> list[str]:
+    """The connecting side's ``--join``: the router side's join file (once its router is open)."""
+    router.run_json()
+    return ["--join", str(router.dir / "join.json")]
+
+
+def _wait_tick(router: Side, run: str, k: int, timeout_s: float = 120.0) -> None:
     from fleet.wire.runtime import Tick
 
-    with tr.open_session(tr.client_config([endpoint])) as session:
+    with tr.open_session(client_of(router.dir)) as session:
         bus = tr.Bus(session, run)
         bus.subscribe(keys.CLOCK_TICK)
         deadline = time.monotonic() + timeout_s
@@ -234,12 +243,12 @@ def test_remote_robots_that_vanish_are_reported_crashed(sides):
     robots crashed (supervision by liveliness) and completes the run with the others."""
     endpoint = tr.free_endpoint()
     router = sides("a", ["--robots", "4", "--duration-s", "30", "--no-record", "--listen", endpoint, "--robot-ids", "0-1"])
-    killed = sides("b", ["--connect", endpoint, "--robot-ids", "2"])
-    stopped = sides("c", ["--connect", endpoint, "--robot-ids", "3"])
+    killed = sides("b", ["--connect", endpoint, "--robot-ids", "2", *_join(router)])
+    stopped = sides("c", ["--connect", endpoint, "--robot-ids", "3", *_join(router)])
     info = router.run_json()
     killed.run_json()
     stopped.run_json()
-    _wait_tick(endpoint, info["run"], 40)
+    _wait_tick(router, info["run"], 40)
     killed.proc.kill()
     killed.wait()
     assert _alive(killed.child_pids(), 10.0) == []  # died with its launcher (parent-death signal)
@@ -259,10 +268,10 @@ def test_remote_robots_that_vanish_are_reported_crashed(sides):
 def test_the_connecting_side_stops_its_robots_when_the_router_side_dies(sides):
     endpoint = tr.free_endpoint()
     router = sides("a", ["--robots", "3", "--duration-s", "3000", "--no-record", "--listen", endpoint, "--robot-ids", "0"])
-    remote = sides("b", ["--connect", endpoint, "--robot-ids", "1-2"])
+    remote = sides("b", ["--connect", endpoint, "--robot-ids", "1-2", *_join(router)])
     info = router.run_json()
     remote.run_json()
-    _wait_tick(endpoint, info["run"], 40)
+    _wait_tick(router, info["run"], 40)
     router.proc.kill()
     router.wait()
     assert remote.wait(60) == 1, remote.err()  # the run ended before its robots finished
@@ -393,3 +402,37 @@ def test_bad_multihost_arguments_are_one_line_and_exit_2(tmp_path, monkeypatch, 
     err = capsys.readouterr().err
     assert words in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert not (tmp_path / "runs").exists()
+
+
+# ----------------------------------------------------------------------------- TLS (loopback)
+
+
+def test_a_tls_split_run_works_and_a_plain_tcp_client_cannot_join(sides):
+    """``--listen tls/...``: the launcher makes a CA for the run and a certificate for its
+    address, the connecting side checks the router against the CA in join.json; the run is
+    the single-host run. Neither plain tcp on that port, nor TLS without the CA, nor TLS with
+    the CA but no credential gets a session."""
+    port = tr.free_endpoint().rsplit(":", 1)[1]
+    endpoint = f"tls/127.0.0.1:{port}"
+    router = sides("a", ["--robots", "4", "--duration-s", "5", "--no-record", "--listen", endpoint, "--robot-ids", "0-1"])
+    info = router.run_json()
+    join = json.loads((router.dir / "join.json").read_text())
+    assert stat.S_IMODE((router.dir / "join.json").stat().st_mode) == 0o600
+    assert sorted(join["credentials"]) == ["remote", "robot-2", "robot-3", "tool"] and "BEGIN CERTIFICATE" in join["ca_pem"]
+    assert info["tls_ca"] and "secret" not in join
+    ca = router.dir / "auth" / "ca.pem"
+    cred = auth.Credential("robot-2", join["credentials"]["robot-2"])
+    for conf in (
+        tr.client_config([f"tcp/127.0.0.1:{port}"], cred),
+        tr.client_config([endpoint], cred),  # no CA: the router's certificate is not trusted
+        tr.client_config([endpoint], None, ca),  # no credential
+    ):
+        with pytest.raises(zenoh.ZError):
+            zenoh.open(conf).close()
+    remote = sides("b", ["--connect", endpoint, "--robot-ids", "2-3", *_join(router)])
+    assert router.wait() == 0, router.err()
+    assert remote.wait() == 0, remote.err()
+    summ, local = router.summary(), remote.summary()
+    assert summ["trajectory_sha256"] == _inproc_sha(4, 5.0) and summ["robots_crashed"] == 0
+    assert local["robots_finished"] == 2
+    assert json.loads((remote.dir / "run.json").read_text())["tls_ca"]

@@ -16,11 +16,12 @@ from typing import Any
 
 import pytest
 from acceptance import assert_flocks_safely
-from procs import LAUNCH, TICK_S, LauncherProcess
+from procs import LAUNCH, TICK_S, LauncherProcess, client_of
 from procs import inproc_sha as _inproc_sha
 from procs import running as _running
 
 from fleet import scenario as sc
+from fleet.runtime import control
 from fleet.runtime import transport as tr
 from fleet.wire import keys
 from fleet.wire import messages as m
@@ -93,13 +94,14 @@ def _gone(pids: dict[str, int], timeout_s: float = 10.0) -> list[str]:
         time.sleep(0.05)
 
 
-def _wait_tick(info: dict[str, Any], k: int, timeout_s: float = 120.0) -> int:
+def _wait_tick(run: Launched, k: int, timeout_s: float = 120.0) -> int:
     """Listen to the run until a tick >= k (or the start message) goes by. A robot's truth of
     tick >= k counts too: the realtime clock's one start message may go by before this
     client has subscribed."""
     from fleet.wire.runtime import Tick
 
-    with tr.open_session(tr.client_config([info["endpoint"]])) as session:
+    info = run.info()
+    with tr.open_session(client_of(run.dir)) as session:
         bus = tr.Bus(session, info["run"])
         bus.subscribe(keys.CLOCK_TICK)
         bus.subscribe(keys.ROBOT_TRUTH)
@@ -150,8 +152,8 @@ def test_thirty_robot_processes_complete_ch4_flock_30_and_meet_its_acceptance(tm
 def test_live_impair_applies_at_its_tick_like_inproc_inject(tmp_path):
     imp = m.Impair(loss=0.5, latency_ms=100.0)
     with launched(tmp_path, "--robots", "5", "--duration-s", "10", "--no-record") as run:
-        info = run.info()
-        tr.send_control(imp, connect=info["endpoint"], run=info["run"], at_s=2.0)
+        run.info()
+        control.send(imp, run_dir=run.dir, connect=None, run=None, at_s=2.0)  # as the run's tool
         assert run.wait() == 0, run.err()
         summ = run.summary()
     assert summ["live_changes"] == 1
@@ -175,9 +177,9 @@ def test_exec_spawned_children_give_the_same_run(tmp_path):
 
 def test_sigint_stops_everything_and_still_summarises(tmp_path):
     with launched(tmp_path, "--robots", "4", "--duration-s", "120", "--no-record") as run:
-        info = run.info()
+        run.info()
         pids = run.child_pids()
-        _wait_tick(info, 30)
+        _wait_tick(run, 30)
         # a node runs Zenoh on one worker thread (process.NODE_ZENOH_RUNTIME): 5 threads, not 9
         if "ZENOH_RUNTIME" not in os.environ:  # a user's own setting wins
             assert len(os.listdir(f"/proc/{pids['robot/0']}/task")) <= 6
@@ -195,9 +197,9 @@ def test_sigint_stops_everything_and_still_summarises(tmp_path):
 
 def test_sigterm_in_realtime_stops_everything(tmp_path):
     with launched(tmp_path, "--robots", "3", "--duration-s", "60", "--clock", "realtime", "--no-record") as run:
-        info = run.info()
+        run.info()
         pids = run.child_pids()
-        _wait_tick(info, 0)
+        _wait_tick(run, 0)
         time.sleep(1.0)
         run.proc.send_signal(signal.SIGTERM)
         assert run.wait(60) == 0, run.err()
@@ -219,10 +221,10 @@ def test_sigterm_in_realtime_stops_everything(tmp_path):
 
 def test_sigkill_of_the_launcher_takes_the_children_down(tmp_path):
     with launched(tmp_path, "--robots", "3", "--duration-s", "60", "--clock", "realtime", "--no-record") as run:
-        info = run.info()
+        run.info()
         pids = run.child_pids()
         assert len(pids) == 5
-        _wait_tick(info, 0)
+        _wait_tick(run, 0)
         run.proc.kill()
         run.proc.wait()
         assert _gone(pids) == []
@@ -233,9 +235,9 @@ def test_sigkill_of_the_launcher_takes_the_children_down(tmp_path):
 
 def test_a_robot_killed_mid_run_does_not_stop_the_others(tmp_path):
     with launched(tmp_path, "--robots", "5", "--duration-s", "20", "--no-record") as run:
-        info = run.info()
+        run.info()
         pids = run.child_pids()
-        _wait_tick(info, 40)
+        _wait_tick(run, 40)
         os.kill(pids["robot/2"], signal.SIGKILL)
         assert run.wait() == 0, run.err()
         summ = run.summary()
@@ -246,10 +248,11 @@ def test_a_robot_killed_mid_run_does_not_stop_the_others(tmp_path):
 
 
 def test_malformed_payloads_on_robot_topics_are_counted_and_dropped(tmp_path):
+    """The bus's own checks (access control off: any authenticated client may put anywhere)."""
     good = m.SimState(1, 1, 0.05, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
-    with launched(tmp_path, "--robots", "4", "--duration-s", "20", "--no-record") as run:
+    with launched(tmp_path, "--robots", "4", "--duration-s", "20", "--no-record", "--no-access-control") as run:
         info = run.info()
-        with tr.open_session(tr.client_config([info["endpoint"]])) as session:
+        with tr.open_session(client_of(run.dir)) as session:
             bus = tr.Bus(session, info["run"])
             while run.proc.poll() is None:
                 bus.put_raw("robot/1/sim", b"\x01\x01not a state", tr.stamp(3))

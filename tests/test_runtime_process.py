@@ -338,3 +338,31 @@ def test_an_overloaded_realtime_run_is_summarised_complete(tmp_path):
     assert all(rep["ticks"] == ticks for name, rep in nodes_json.items() if name.startswith("robot/"))
     rec = readback.read(run.dir / "recording.rrd")
     assert rec.complete and rec.last_tick == ticks
+
+
+def test_sigterm_stops_a_realtime_run_far_behind_its_clock(tmp_path):
+    """At 1000x the wall clock the clock's tick is soon past the run's end; a stop must still
+    name a tick the nodes accept (where the fleet is), and everything stops early."""
+    with launched(tmp_path, "--robots", "4", "--duration-s", "60", "--clock", "realtime", "--rate", "1000", "--no-record") as run:
+        run.info()
+        pids = run.child_pids()
+        _wait_tick(run, 20)
+        time.sleep(2.0)  # let the fleet run some ticks (the assertions hold however far it got)
+        run.proc.send_signal(signal.SIGTERM)
+        assert run.wait(120) == 0, run.err()[-3000:]
+        summ = run.summary()
+        assert _gone(pids, 0.0) == []
+    assert summ["interrupted"] is True
+    assert summ["ticks_completed"] < round(60.0 / TICK_S)
+
+
+def test_a_signal_while_the_summary_is_made_does_not_lose_it(tmp_path):
+    """SIGTERM after the last tick, while the launcher collects and summarises: exit 0, a summary."""
+    with launched(tmp_path, "--robots", "3", "--duration-s", "10", "--clock", "realtime", "--rate", "1000", "--no-record") as run:
+        deadline = time.monotonic() + 300
+        while "10.00/10 s" not in run.err() and run.proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        run.proc.send_signal(signal.SIGTERM)
+        assert run.wait(120) == 0, run.err()[-3000:]
+        summ = run.summary()
+    assert summ["ticks_completed"] == round(10.0 / TICK_S)

@@ -194,7 +194,10 @@ class ClockDriver:
             if all(c.exited() for c in barrier):  # all gone: collect_rest waits for
                 break  # what is still queued
             if signals.interrupted and not final_sent:
-                self.bus.publish(Tick(max(k_now, 0), True, epoch, self.rate, ()))
+                # stop at the wall clock's tick, but a run behind the clock stops where its
+                # vehicles are (+1), never past its end (a tick the nodes' run checks refuse)
+                reached = max(self.truth_tick.values(), default=0) + 1
+                self.bus.publish(Tick(min(max(k_now, 0), reached, self.s.ticks), True, epoch, self.rate, ()))
                 final_sent = True
                 deadline = now + COLLECT_TIMEOUT_S
             if deadline is not None and now > deadline:

@@ -250,7 +250,8 @@ class Launcher:
                         self.progress.close()
             finally:
                 stop_children(self.children, 0.0, quiet=True)  # only if the router never opened
-        return self.collector.summarise(self.sup, self.bus, self.out)
+            # still under the handlers: a signal while the summary is made is counted, not fatal
+            return self.collector.summarise(self.sup, self.bus, self.out)
 
     # -------------------------------------------------------------- events
 

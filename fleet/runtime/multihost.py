@@ -204,7 +204,7 @@ class Remote:
 
         self.run_dir = new_run_dir(info.s.name, self.args.out, "-remote")
         (self.run_dir / "scenario.json").write_text(json.dumps(info.scenario, indent=1) + "\n")
-        vehicle = nodes.vehicle(info.s)  # the scenario's (not the first registered: agents, robots)
+        vehicle = nodes.vehicle(info.s)  # the scenario's vehicle kind, not the first one registered
         for i in self.ids:
             nid = nodes.node_id(vehicle.name, i)
             name = nodes.node_name(nid)

@@ -51,7 +51,8 @@ def test_the_chapter3_study_end_to_end(tmp_path):
     rep = studies.chapter3(tmp_path / "c3", seeds=[0], jobs=2, duration_s=1.0)
     assert [r["change"] for r in rep["rows"]] == [label for label, _, _ in studies.CH3_ROWS]
     naive, l1 = rep["rows"][0], rep["rows"][1]
-    assert "estimate converged (s, max)" not in naive  # the naive agents are told the target
+    assert naive["estimate converged (s, max)"] == "told"  # the naive agents are told the target
+    assert isinstance(l1["estimate converged (s, max)"], float)
     assert l1["max ||q - q_id|| (m)"] > 0 and naive["max ||q - q_id|| (m)"] == 0  # no cascade: q_id is q
     again = studies.chapter3(tmp_path / "c3", seeds=[0], jobs=2, duration_s=1.0)  # resumed: nothing runs
     assert json.dumps(again["rows"]) == json.dumps(rep["rows"])

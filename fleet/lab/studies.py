@@ -325,10 +325,11 @@ def chapter3(
             "final components (max)": max(r["final_components"] for r in runs),
             "link breaks (mean)": float(np.mean([r["link_breaks"] for r in runs])),
         }
-        if sc.load(ref).replace(**over).agents.estimate:
-            row["estimate converged (s, max)"] = max(r["target_estimate_converged_s"] for r in runs)
-            row["final estimate error, blind (m)"] = max(r.get("target_estimate_final_error_blind_m", math.nan) for r in runs)
-            row["final disagreement (m)"] = max(r["consensus_disagreement_final_m"] for r in runs)
+        told = not sc.load(ref).replace(**over).agents.estimate  # told the target: nothing estimated
+        worst = lambda key: "told" if told else max(r.get(key, math.nan) for r in runs)  # noqa: E731
+        row["estimate converged (s, max)"] = worst("target_estimate_converged_s")
+        row["final estimate error, blind (m, max)"] = worst("target_estimate_final_error_blind_m")
+        row["final disagreement (m, max)"] = worst("consensus_disagreement_final_m")
         rows.append(row)
     report = {"seeds": list(seeds), "rows": rows}
     (out / "study.json").write_text(json.dumps(report, indent=1, default=str) + "\n")

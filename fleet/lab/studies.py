@@ -326,10 +326,12 @@ def chapter3(
             "link breaks (mean)": float(np.mean([r["link_breaks"] for r in runs])),
         }
         told = not sc.load(ref).replace(**over).agents.estimate  # told the target: nothing estimated
-        worst = lambda key: "told" if told else max(r.get(key, math.nan) for r in runs)  # noqa: E731
-        row["estimate converged (s, max)"] = worst("target_estimate_converged_s")
-        row["final estimate error, blind (m, max)"] = worst("target_estimate_final_error_blind_m")
-        row["final disagreement (m, max)"] = worst("consensus_disagreement_final_m")
+        for col, key in (
+            ("estimate converged (s, max)", "target_estimate_converged_s"),
+            ("final estimate error, blind (m, max)", "target_estimate_final_error_blind_m"),
+            ("final disagreement (m, max)", "consensus_disagreement_final_m"),
+        ):
+            row[col] = "told" if told else max(r.get(key, math.nan) for r in runs)
         rows.append(row)
     report = {"seeds": list(seeds), "rows": rows}
     (out / "study.json").write_text(json.dumps(report, indent=1, default=str) + "\n")

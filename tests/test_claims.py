@@ -125,7 +125,8 @@ def test_testbed_with_cameras_is_collision_free_and_within_d_e(seed):
 @pytest.mark.parametrize("name, seed", sorted(PINNED))
 def test_trajectories_are_pinned(name, seed):
     """Behaviour is unchanged: every built-in scenario's trajectory, bit for bit."""
-    assert sorted({n for n, _ in PINNED}) == scenario.builtin_names()
+    robots = [n for n in scenario.builtin_names() if scenario.load(n).run.vehicle == "robot"]
+    assert sorted({n for n, _ in PINNED}) == robots  # the Chapter 3 agents: tests/test_ch3_fleet.py
     assert _run(name, seed)[1]["trajectory_sha256"] == PINNED[(name, seed)]
 
 

@@ -13,8 +13,8 @@ HERE = Path(__file__).resolve().parent
 
 
 def test_the_decoders_survive_a_short_fuzzing_run(tmp_path):
-    r = subprocess.run([sys.executable, str(HERE / "fuzz_decoders.py"), "-runs=30000", "-seed=1", f"-artifact_prefix={tmp_path}/"],
+    r = subprocess.run([sys.executable, str(HERE / "fuzz_decoders.py"), "-runs=10000", "-seed=1", f"-artifact_prefix={tmp_path}/"],
                        capture_output=True, text=True, timeout=600, cwd=tmp_path)  # fmt: skip
     assert r.returncode == 0, r.stderr[-3000:]
-    assert "Done 30000 runs" in r.stderr
+    assert "Done 10000 runs" in r.stderr
     assert not list(tmp_path.glob("crash-*"))

@@ -50,10 +50,27 @@ def bench(tmp_path, monkeypatch):
     assert _ours_running(str(work)) == []
 
 
-def test_inproc(bench):
-    r = bench("inproc", "--sizes", "2,3", "--repeats", "1", "--duration-s", "1")
-    assert r["benchmark"] == "inproc" and r["base_robots"] == 2
-    assert [x["robots"] for x in r["rows"]] == [2, 3]
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory) -> dict[str, Any]:
+    """``fleet bench --quick --json FILE`` once for the module: every benchmark at tiny sizes
+    (fleet.cli.bench.QUICK), one report; no process of it may be left behind."""
+    tmp = tmp_path_factory.mktemp("quick")
+    work = tmp / "work"
+    work.mkdir()
+    saved, tempfile.tempdir = tempfile.tempdir, str(work)
+    try:
+        out = tmp / "quick.json"
+        assert main(["bench", "--quick", "--json", str(out)]) == 0
+    finally:
+        tempfile.tempdir = saved
+    assert _ours_running(str(work)) == []
+    return json.loads(out.read_text())
+
+
+def test_inproc(quick):
+    r = quick["reports"]["inproc"]  # sizes 3, 6; one repeat of 1 s
+    assert r["benchmark"] == "inproc" and r["base_robots"] == 3
+    assert [x["robots"] for x in r["rows"]] == [3, 6]
     base = r["rows"][0]
     for x in r["rows"]:
         assert len(x["wall_s"]) == len(x["cpu_s"]) == 1 and x["ticks"] == 20
@@ -65,11 +82,11 @@ def test_inproc(bench):
     assert base["per_robot_cost_vs_base"] == approx(1.0)
 
 
-def test_recorder(bench):
-    r = bench("recorder", "--robots", "2", "--duration-s", "1", "--memory-ticks", "500")
+def test_recorder(quick):
+    r = quick["reports"]["recorder"]  # 3 robots, 0.5 s recorded at 10 Hz, 500 ticks replayed for the memory
     assert r["benchmark"] == "recorder" and r["peak_rss_mb"] > 0
     (x,) = r["rows"]
-    assert x["robots"] == 2 and x["ticks"] == 10 and x["ticks_logged"] == x["mem_ticks"] == 500 and x["warm_tick"] == 250
+    assert x["robots"] == 3 and x["ticks"] == 5 and x["ticks_logged"] == x["mem_ticks"] == 500 and x["warm_tick"] == 250
     assert x["wall_ms"] == approx(x["wall_s"] / x["ticks"] * 1e3)
     assert x["cpu_ms"] == approx(x["cpu_s"] / x["ticks"] * 1e3)
     assert x["budget_pct"] == approx(x["wall_ms"] / (r["params"]["tick_s"] * 1e3) * 100)
@@ -78,13 +95,12 @@ def test_recorder(bench):
     assert x["p50_ms"] <= x["p99_ms"]
 
 
-@pytest.mark.slow
-def test_scale_both_clocks_and_equivalence(bench):
-    r = bench("runtime", "--sizes", "2", "--clocks", "lockstep,realtime", "--duration-s", "1", "--check-equivalence")
-    assert r["benchmark"] == "scale"  # runtime is its alias
+def test_scale_both_clocks_and_equivalence(quick):
+    r = quick["reports"]["scale"]  # 3 robots, 1 s, both clocks, the equivalence checked first
+    assert r["benchmark"] == "scale"
     e = r["equivalence"]
     assert e["identical"] is True and e["zenoh_sha256"] == e["inproc_sha256"]
-    assert [(x["clock"], x["robots"]) for x in r["rows"]] == [("lockstep", 2), ("realtime", 2)]
+    assert [(x["clock"], x["robots"]) for x in r["rows"]] == [("lockstep", 3), ("realtime", 3)]
     for x in r["rows"]:
         assert x["ticks_completed"] == 20 and x["robots_crashed"] == 0
         assert x["processes_total"] == x["processes"] + 1
@@ -95,9 +111,8 @@ def test_scale_both_clocks_and_equivalence(bench):
     assert r["stray_processes"] == 0
 
 
-@pytest.mark.slow
-def test_fanout(bench):
-    r = bench("fanout", "--sizes", "2", "--duration-s", "1", "--cell-m", "8")
+def test_fanout(quick):
+    r = quick["reports"]["fanout"]  # 3 robots, 0.5 s, 8 m cells
     (x,) = r["rows"]
     c, a = x["cells"], x["no_cells"]
     assert (c["cell_m"], a["cell_m"]) == (8.0, 0.0)
@@ -105,7 +120,7 @@ def test_fanout(bench):
         x["received_cells"] == c["sims_received_per_robot_tick"] and x["received_no_cells"] == a["sims_received_per_robot_tick"]
     )
     assert x["received_ratio"] == approx(x["received_cells"] / x["received_no_cells"])
-    assert x["in_range_per_robot_tick"] == approx((c["radio_delivered"] + c["radio_dropped_loss"]) / (c["ticks_completed"] * 2))
+    assert x["in_range_per_robot_tick"] == approx((c["radio_delivered"] + c["radio_dropped_loss"]) / (c["ticks_completed"] * 3))
     assert x["cell_changes_per_robot_s"] == approx(c["cell_changes_per_robot"] / c["duration_s"])
     assert (x["rtf_cells"], x["rtf_no_cells"]) == (c["real_time_factor"], a["real_time_factor"])
     assert x["robot_cpu_per_sim_s_cells"] == approx(c["cpu_s_robot_mean"] / c["duration_s"])
@@ -141,19 +156,13 @@ def _spread_ok(x: dict[str, Any]) -> bool:
     return bool(v) and x["median"] == statistics.median(v) and x["min"] == min(v) and x["max"] == max(v)
 
 
-def test_quick_runs_every_benchmark_and_its_ratios_come_from_its_numbers(tmp_path, monkeypatch):
+def test_quick_runs_every_benchmark_and_its_ratios_come_from_its_numbers(quick):
     """``fleet bench --quick --json FILE``: every benchmark at tiny sizes, one report; the
     shape of each, and every ratio recomputed from the measured numbers beside it (no timing
     is asserted)."""
     from fleet.cli.bench import QUICK
 
-    work = tmp_path / "work"
-    work.mkdir()
-    monkeypatch.setattr(tempfile, "tempdir", str(work))
-    out = tmp_path / "quick.json"
-    assert main(["bench", "--quick", "--json", str(out)]) == 0
-    assert _ours_running(str(work)) == []
-    q = json.loads(out.read_text())
+    q = quick
     assert q["benchmark"] == "quick" and _machine_ok(q["machine"]) and _machine_ok(q["machine_at_start"])
     r = q["reports"]
     assert sorted(r) == sorted(name for name, _, _ in QUICK)

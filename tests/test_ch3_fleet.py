@@ -17,7 +17,7 @@ import pytest
 
 from fleet import scenario as sc
 from fleet.analysis import metrics
-from fleet.analysis.record import Record, recorded_patterns
+from fleet.analysis.record import recorded_patterns
 from fleet.nodes import agent
 from fleet.recording.agents import ellipse
 from fleet.runtime import inproc
@@ -26,13 +26,6 @@ from fleet.wire.agents import AgentTelemetry
 
 ROOT = Path(__file__).resolve().parents[1]
 LAUNCH = [sys.executable, str(ROOT / "launch.py")]
-
-
-@cache
-def _run(name: str, duration_s: float, seed: int = 0, **over: tuple) -> tuple[Record, dict]:
-    s = sc.load(name).replace(run={"duration_s": duration_s}, **{k: dict(v) for k, v in over.items()})
-    rec, _ = inproc.run(s, seed)
-    return rec, metrics.compute(rec)
 
 
 # ----------------------------------------------------------------------------- the seams
@@ -49,6 +42,7 @@ def test_the_collector_records_the_agents_topics_and_refuses_impostors():
     assert keys.AGENT_TELEMETRIES in recorded_patterns()
     s = sc.load("ch3-flock-4")
     rec, _ = inproc.run(s.replace(run={"duration_s": 0.1}), 0)
+    assert np.isfinite(rec.sim[1:]).all()  # every agent reported its virtual agent every tick
     good = AgentTelemetry(1, 1, 0.05, *([0.0] * 15), 2, True)
     bad_id = AgentTelemetry(4, 1, 0.05, *([0.0] * 15), 2, True)  # the fleet has agents 0..3
     bad_tick = AgentTelemetry(0, 10**6, 0.05, *([0.0] * 15), 2, True)
@@ -112,41 +106,61 @@ def test_the_l1_condition_holds_for_the_scenarios_design_and_fails_for_a_slow_fi
 # ----------------------------------------------------------------------------- Section 3.5's claims
 
 CLAIM_S = 20.0  # long enough for the flock to form (Figs 3.6 and 3.8: by ~15 s)
+DEAF = {"radio": {"loss": 0.999}}
+LOSSY = {"radio": {"loss": 0.3, "latency_ms": 100.0}}
+CLAIM_JOBS = {  # name, changes -> length: each as long as its claim needs (the L1 agents are costly)
+    ("ch3-flock-10", ""): CLAIM_S,
+    ("ch3-flock-4", ""): CLAIM_S,
+    ("ch3-flock-10", "lossy"): CLAIM_S / 2,  # the clean run has converged by then
+    ("ch3-naive-4", ""): CLAIM_S,
+    ("ch3-flock-10", "deaf"): 5.0,  # without the radio nothing changes after the first guess
+}
+
+
+@cache
+def _claims() -> dict:
+    """Every claim run at once, on all cores (results equal to running them one by one)."""
+    radio = {"": {}, "lossy": LOSSY, "deaf": DEAF}
+    jobs = [(name, {"run": {"duration_s": d}, **radio[over]}, 0) for (name, over), d in CLAIM_JOBS.items()]
+    return dict(zip(CLAIM_JOBS, inproc.sweep(jobs)))
+
+
+def _claim(name: str, over: str = "") -> dict:
+    return _claims()[(name, over)]
 
 
 def test_without_l1_the_uncertain_agents_do_not_flock_and_links_break():
     """Figs 3.4-3.5: the ideal law (3.6) on the agents of Section 3.5.1 (real states broadcast)."""
-    _, naive = _run("ch3-naive-4", CLAIM_S)
-    _, l1 = _run("ch3-flock-4", CLAIM_S)
+    naive, l1 = _claim("ch3-naive-4"), _claim("ch3-flock-4")
     assert naive["final_velocity_mismatch_mps"] > 10 * l1["final_velocity_mismatch_mps"]
     assert naive["link_breaks"] >= 1 and naive["final_components"] > 1
 
 
 def test_with_the_l1_cascade_four_agents_flock_and_estimate_the_target():
     """Fig 3.6: velocities converge to the target's, one flock, every estimate on the target."""
-    rec, out = _run("ch3-flock-4", CLAIM_S)
+    out = _claim("ch3-flock-4")
     v_t = sc.load("ch3-flock-4").target.speed_mps
     assert out["final_components"] == 1
     assert out["final_velocity_mismatch_mps"] < 0.15 * v_t
     assert out["target_estimate_final_error_m"] < 0.5 and out["consensus_disagreement_final_m"] < 0.3
-    assert np.isfinite(rec.sim[1:]).all()  # every agent reported its virtual agent every tick
 
 
 def test_blind_agents_learn_the_target_through_consensus_alone():
     """Figs 3.7-3.8: ten agents, four blind; the blind ones' estimates converge like the others'."""
-    _, out = _run("ch3-flock-10", CLAIM_S)
+    out = _claim("ch3-flock-10")
     assert out["final_components"] == 1 and out["collisions_robot_robot"] == 0
     assert out["target_estimate_final_error_blind_m"] < 0.5
     assert out["target_estimate_converged_s"] < CLAIM_S / 2
     # without the radio a blind agent has only its first guess: consensus is what carried it
-    _, deaf = _run("ch3-flock-10", CLAIM_S, radio=(("loss", 0.999),))
+    deaf = _claim("ch3-flock-10", "deaf")
     assert deaf["target_estimate_final_error_blind_m"] > 10 * out["target_estimate_final_error_blind_m"]
 
 
 def test_loss_and_latency_delay_the_consensus():
-    """Beyond the thesis: 30 % loss and 100 ms latency slow the estimates' convergence."""
-    _, clean = _run("ch3-flock-10", CLAIM_S)
-    _, lossy = _run("ch3-flock-10", CLAIM_S, radio=(("loss", 0.3), ("latency_ms", 100.0)))
+    """Beyond the thesis: 30 % loss and 100 ms latency slow the estimates' convergence (the
+    lossy run is half as long: by its end the clean run's estimates had long converged)."""
+    clean = _claim("ch3-flock-10")
+    lossy = _claim("ch3-flock-10", "lossy")
     assert lossy["radio_dropped_loss"] > 0 and lossy["radio_latency_p50_ms"] == 100.0
     assert lossy["consensus_disagreement_max_m"] >= clean["consensus_disagreement_max_m"]
     assert lossy["target_estimate_converged_s"] > clean["target_estimate_converged_s"]

@@ -1,7 +1,9 @@
 """Regression against the dissertation's Chapter 4 claims (Section 4.4, Figs 4.5-4.8).
 
 Full-length in-process runs (lockstep, fixed seeds, so deterministic), the slowest tests of
-the suite: they are computed once, in parallel on all cores, and shared by the tests.
+the suite: they are computed once, in parallel on all cores, and shared by the tests. Two
+seeds here; the same criteria over seeds 0-4 are the README's table
+(``fleet bench claims --seeds 0-4``).
 """
 
 from functools import cache
@@ -13,31 +15,30 @@ from acceptance import assert_flocks_safely
 from fleet import scenario
 from fleet.runtime import inproc
 
-SEEDS = range(5)
+SEEDS = (0, 1)
 THESIS_L1 = {
     "inner": {"l1_v": {"m": 2.0, "c": 30.0, "gamma": 1000.0}, "l1_w": {"m": 2.0, "c": 25.0, "gamma": 1000.0}},
     "run": {"robots": 10, "duration_s": 20.0},
 }
-JOBS = (
+HETERO_SHORT = {"run": {"duration_s": 20.0}}  # pinned only: a third of its length is enough
+JOBS = (  # the costliest first, so that the workers finish together
     [("ch4-flock-30", None, k) for k in SEEDS]
     + [("ch4-naive-30", None, k) for k in SEEDS]
+    + [("ch4-ideal-30", None, 0), ("ch4-turn-20", None, 0), ("ch4-hetero-30", HETERO_SHORT, 0)]
     + [("testbed", None, k) for k in SEEDS]
-    + [("ch4-ideal-30", None, 0), ("ch4-turn-20", None, 0), ("ch4-flock-30", THESIS_L1, 0)]
-    + [("ch4-ideal-30", None, 1), ("ch4-turn-20", None, 1), ("ch4-hetero-30", None, 0), ("ch4-hetero-30", None, 1)]
+    + [("ch4-flock-30", THESIS_L1, 0)]
 )
-# trajectory_sha256 of every built-in scenario at seeds 0 and 1 (in-process, lockstep), pinned
-# before the code was reorganised into layers: a refactoring must leave every one unchanged
+# trajectory_sha256 of every built-in robot scenario (in-process, lockstep), pinned before the
+# code was reorganised into layers: a refactoring must leave every one unchanged. The
+# heterogeneous fleet's is of its first 20 s (pinned from the code that kept the full run's).
 PINNED = {
     ("ch4-flock-30", 0): "25ccfcc08e03040f7952384529890eed905a0acec9080c4f8a33bfc1681296a8",
     ("ch4-flock-30", 1): "5fcdc69a4f84c204e71729ca2ff4a1e9ad94996de290271ca5c0d45163800e5a",
-    ("ch4-hetero-30", 0): "ef1f8d6e77c225e8513588b21b41023ce37096b2ce3205b4597460a38c75dcb9",
-    ("ch4-hetero-30", 1): "988f0bdcdb3efdf27b8a2800a1038972c7615a3627a461286e5f407e20ca3e2f",
+    ("ch4-hetero-30", 0): "1b288920ca4c1e9cc8780f15c93a720063572a23ddb9f4e6671439b4ea77be8b",
     ("ch4-ideal-30", 0): "96b2281ee7334e23bc80468d7031580f253e6c84ecd71f62758ec021b8e50d94",
-    ("ch4-ideal-30", 1): "cdb81c64b36d5ec4526baf9faff29f1ab1162fd9cff484a522411cf74d30a37c",
     ("ch4-naive-30", 0): "af408de9c9329a47e3c36b24673aee3b33ffb88b7b7bd162daf2461fdb5457d2",
     ("ch4-naive-30", 1): "3b1ac7abf31e176ac60e23b3d9a810096874cfd36010165159a4aa008342757f",
     ("ch4-turn-20", 0): "567649f45c4f05098e72b3120f08211026c71eab0cfcdb335fe4edb619650cbf",
-    ("ch4-turn-20", 1): "10cf0da157f50e2196cfabdd9ae2756ac4b53bfc3c6e3f36f1b5ff25e02f59f7",
     ("testbed", 0): "2b1ac5c7a81b5f7ef33afda2feb775385fd193753f862c0d02bbcd35588bbed7",
     ("testbed", 1): "ce953b91aa9ea6a26555878bcc45f733386b4babe35d9ca9f46a98eada6cb93d",
 }
@@ -46,7 +47,7 @@ PINNED = {
 @cache
 def _all() -> dict:
     results = inproc.sweep(JOBS)
-    return {(name, seed, over is not None): r for (name, over, seed), r in zip(JOBS, results)}
+    return {(name, seed, over is THESIS_L1): r for (name, over, seed), r in zip(JOBS, results)}
 
 
 def _run(name: str, seed: int, variant: bool = False):

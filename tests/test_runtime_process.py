@@ -15,12 +15,10 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from acceptance import assert_flocks_safely
 from procs import LAUNCH, TICK_S, LauncherProcess, client_of
 from procs import inproc_sha as _inproc_sha
 from procs import running as _running
 
-from fleet import scenario as sc
 from fleet.runtime import control
 from fleet.runtime import transport as tr
 from fleet.wire import keys
@@ -139,14 +137,19 @@ def test_lockstep_equals_inproc_with_loss_and_latency(tmp_path):
     assert logs == sorted(["target.log", "positioning.log"] + [f"robot-{i}.log" for i in range(10)])
 
 
-def test_thirty_robot_processes_complete_ch4_flock_30_and_meet_its_acceptance(tmp_path):
-    """Acceptance: the full scenario (30 robots, 60 s, seed 0) as 32 node processes, lockstep."""
-    with launched(tmp_path, "ch4-flock-30", "--no-record") as run:
+PINNED_30_20S = "aa692bd64266936e271f5da181a5d2be6b8cd81f76859f0eac416155414f4a3c"  # ch4-flock-30, 20 s, in-process
+
+
+def test_thirty_robot_processes_run_ch4_flock_30_like_the_in_process_run(tmp_path):
+    """The full fleet (30 robots, seed 0) as 32 node processes, lockstep, for its first 20 s: the
+    in-process trajectory bit for bit (its whole 60 s meets the acceptance in
+    tests/test_claims.py, where the in-process run of seed 0 is pinned too)."""
+    with launched(tmp_path, "ch4-flock-30", "--duration-s", "20", "--no-record") as run:
         assert run.wait(600) == 0, run.err()
         summ = run.summary()
-    s = sc.load("ch4-flock-30")
-    assert summ["processes"] == 32 and summ["ticks_completed"] == s.ticks and summ["robots_crashed"] == 0
-    assert_flocks_safely(s, summ)
+    assert summ["processes"] == 32 and summ["ticks_completed"] == round(20.0 / TICK_S) and summ["robots_crashed"] == 0
+    assert summ["trajectory_sha256"] == PINNED_30_20S
+    assert summ["collisions_robot_robot"] == 0 and summ["collisions_robot_target"] == 0
 
 
 def test_live_impair_applies_at_its_tick_like_inproc_inject(tmp_path):

@@ -147,3 +147,36 @@ def test_cells_route_a_state_only_to_the_subscribers_of_its_cell(fabric):
         every.poll(0.1)
         assert every.malformed == 3
         assert set(every.malformed_by_cause) == {"cell does not match the key", "bad cell in the key"}
+
+
+def test_a_flood_cannot_keep_poll_from_returning(fabric, monkeypatch):
+    """A subscriber fed faster than it decodes would be drained forever: poll() returns at
+    most POLL_BUDGET items; what is left waits, in order, for the next calls."""
+
+    class Endless:  # a channel that is never empty
+        def __init__(self):
+            self.n = 0
+
+        def try_recv(self):
+            self.n += 1
+            return self.n
+
+    monkeypatch.setattr(tr, "POLL_BUDGET", 50)
+    _, router, client = fabric
+    flood = tr.Bus(router.session, "t1")
+    flood._fifos.append(Endless())
+    monkeypatch.setattr(flood, "_accept", lambda sample: sample)
+    assert flood.poll(0.0) == list(range(1, 51)) and flood.poll(0.0) == list(range(51, 101))
+
+    router.subscribe(keys.ROBOT_SIM)  # the real channel: nothing lost or reordered across polls
+    time.sleep(0.1)
+    sent = [m.SimState(3, k, 0.05 * k, 1.0, 2.0, 0.5, 1.0, 0.0, 1.1, 2.1) for k in range(120)]
+    for msg in sent:
+        client.publish(msg)
+    got, sizes = [], []
+    deadline = time.monotonic() + 10.0
+    while len(got) < len(sent) and time.monotonic() < deadline:
+        batch = router.poll(0.1)
+        sizes.append(len(batch))
+        got.extend(batch)
+    assert [r.msg for r in got] == sent and max(sizes) <= 50

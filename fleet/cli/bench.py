@@ -110,12 +110,12 @@ def cmd_overhead(args: argparse.Namespace) -> int:
 # every benchmark at tiny sizes: (name, module, its main at those sizes)
 QUICK: tuple[tuple[str, Any, Callable[[], dict[str, Any]]], ...] = (
     ("inproc", inproc, lambda: inproc.main([3, 6], 1, 1.0)),
-    ("scale", runtime, lambda: runtime.main([3], ["lockstep", "realtime"], 1.0)),
+    ("scale", runtime, lambda: runtime.main([3], ["lockstep", "realtime"], 1.0, check_equivalence=True)),
     ("floor", floor, lambda: floor.main([3], 1.0, 1, True)),
     ("latency", latency, lambda: latency.main(100, 1)),
     ("overhead", overhead, lambda: overhead.main([3], 1.0, 1)),
     ("fanout", fanout, lambda: fanout.main([3], 0.5)),
-    ("recorder", recorder, lambda: recorder.main([3], 0.5, 20)),
+    ("recorder", recorder, lambda: recorder.main([3], 0.5, 500)),
     ("soak", soak, lambda: soak.main(2, 2.0, 1.0, 0.5)),
     ("claims", claims, lambda: claims.main(["flock"], [0], duration_s=1.0)),
 )

@@ -52,6 +52,7 @@ TAG_BYTES = 16  # a sample's signature: 128 bits of HMAC-SHA256, after its stamp
 FIRST_SHOWN = 3  # dropped samples logged one by one per cause; then in sums
 SUMMARY_EVERY_S = 10.0  # at most one summary line about dropped samples per this interval
 FIFO_CAPACITY = 1 << 16  # samples a subscriber holds before Zenoh waits (never, if drained)
+POLL_BUDGET = 1 << 14  # items one poll() returns at most: a flood that outpaces decoding must not keep it from returning
 _STAMP = struct.Struct("<q")
 _AT = struct.Struct("<d")
 
@@ -351,9 +352,10 @@ class Bus:
     # -------------------------------------------------------------- receiving
 
     def poll(self, timeout_s: float | None = 0.0) -> list[Received | Presence | Request]:
-        """Everything that has arrived, decoded and validated. If nothing has, wait up to
-        ``timeout_s`` (``None``: forever) for a *wake* item (see :meth:`subscribe`), then
-        collect what arrived meanwhile; data alone does not end the wait."""
+        """Everything that has arrived (at most :data:`POLL_BUDGET` items; the rest waits for
+        the next call), decoded and validated. If nothing has, wait up to ``timeout_s``
+        (``None``: forever) for a *wake* item (see :meth:`subscribe`), then collect what
+        arrived meanwhile; data alone does not end the wait."""
         out: list[Received | Presence | Request] = []
         self._drain(out)
         try:
@@ -372,6 +374,8 @@ class Bus:
             )
             if got is not None:
                 out.append(got)
+            if len(out) >= POLL_BUDGET:
+                return out
             try:
                 item = self._q.get_nowait()
             except queue.Empty:
@@ -384,10 +388,11 @@ class Bus:
             out.extend(self._spill)
             self._spill.clear()
         for sub in self._fifos:
-            self._take(sub, out)
+            self._take(sub, out, POLL_BUDGET)
 
-    def _take(self, sub: Any, out: list[Any]) -> None:
-        while (sample := sub.try_recv()) is not None:
+    def _take(self, sub: Any, out: list[Any], budget: int | None = None) -> None:
+        """Decode what ``sub`` holds into ``out``, until ``out`` holds ``budget`` items."""
+        while (budget is None or len(out) < budget) and (sample := sub.try_recv()) is not None:
             got = self._accept(sample)
             if got is not None:
                 out.append(got)

@@ -319,7 +319,7 @@ def test_impairment_envelope_small():
     perfect radio every guarantee holds; at 70 % loss and 500 ms latency every state is stale
     on arrival, the simulators' barrier and the no-contact guarantee break."""
     over = lambda loss, lat: {"run": {"robots": 10, "duration_s": 30.0}, "radio": {"loss": loss, "latency_ms": lat}}  # noqa: E731
-    clean, worst = inproc.sweep([("ch4-flock-30", over(0.0, 0.0), 0), ("ch4-flock-30", over(0.7, 500.0), 0)], workers=1)
+    clean, worst = inproc.sweep([("ch4-flock-30", over(0.0, 0.0), 0), ("ch4-flock-30", over(0.7, 500.0), 0)])
     f, d_e = BASE.flocking, BASE.design.d_e_m
     assert clean["collisions_robot_robot"] == clean["collisions_robot_target"] == 0
     assert clean["min_simulator_distance_m"] >= f.r_c_m and clean["max_tracking_error_m"] <= d_e

@@ -15,7 +15,6 @@ radio delivered; ground truth leaves the node only on the ``truth`` emulation to
 
 from __future__ import annotations
 
-import heapq
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -26,17 +25,14 @@ from fleet.control import guidance, inner, kanayama
 from fleet.control.unicycle import arc, wrap
 from fleet.nodes import Kind, Tool, register, vehicle_count
 from fleet.scenario import ChannelSpec, Scenario, faults
-from fleet.sim import cells, estimation, radio, streams
+from fleet.sim import cells, estimation, streams
 from fleet.sim.plant import Channel, Disturbance, Plant, PlantState
+from fleet.sim.receiver import Receiver
 from fleet.wire import keys
 from fleet.wire import messages as m
 from fleet.wire.messages import PoseFix
 
 STATS_EVERY_S = 1.0
-# listening areas remembered, by the tick of the states they are for: a state published in
-# tick j is heard at tick j + 1 against the area of j, and the host holds those of k and k + 1;
-# one more is slack
-AREA_KEEP_TICKS = 4
 
 
 def initial_poses(s: Scenario, seed: int) -> list[tuple[float, float, float]]:
@@ -153,16 +149,12 @@ class RobotNode:
         self.sim = (x, y, th)
         self.v_s = self.w_s = self.v_c = self.w_c = self.u_v = self.u_w = 0.0
         self.n_neighbours = 0
-        self.radio = radio.RadioParams.of(s.radio)
+        self.rx = Receiver(s.radio, s.run.tick_s, robot_id, seed, x, y)  # the emulated radio's receiving side
         self.radio_every = max(1, int(round(s.radio.period_s / s.run.tick_s)))
         self.stats_every = max(1, int(round(STATS_EVERY_S / s.run.tick_s)))
-        self.link_bad: dict[int, bool] = {}
-        self.pending: list[tuple[int, int, int, m.SimState]] = []  # (due tick, src, seq, msg)
         self.neighbours: dict[int, _Neighbour] = {}
         self.target: m.TargetState | None = None
-        self.counts = dict(sent=0, heard=0, delivered=0, dropped_range=0, dropped_loss=0, dropped_fault=0, forgotten=0)
         self.faults = faults.schedule(s)
-        self.latency_hist: dict[int, int] = {}
         self.subscriptions = (
             keys.ROBOT_SIM,
             keys.TARGET,
@@ -171,56 +163,17 @@ class RobotNode:
             keys.IMPAIR_LINK,
             keys.FAULT,
         )
-        # the spatial cells it listens to (fleet.sim.cells): the area in force for the messages
-        # published during tick j is _listen[j]; None: it hears the whole fleet
-        rs = s.radio
-        self.area = cells.area(x, y, rs.range_m, rs.cell_margin_m, rs.cell_m) if rs.cell_m > 0 else None
-        self._listen = {0: self.area.cells} if self.area is not None else None
-
-    # ------------------------------------------------------------------ emulated radio
 
     def area_for(self, published_tick: int) -> frozenset[cells.Cell] | None:
         """The cells whose simulator states published during that tick this robot hears
         (``None``: every cell, or a tick it no longer remembers)."""
-        return None if self._listen is None else self._listen.get(published_tick)
-
-    def _follow(self, k: int) -> None:
-        """End of tick ``k``: the area for the messages published during tick ``k + 1``."""
-        rs = self.s.radio
-        self.area = cells.follow(self.area, self.truth.x, self.truth.y, self.radio.range_m, rs.cell_margin_m, rs.cell_m)
-        self._listen[k + 1] = self.area.cells
-        self._listen.pop(k + 1 - AREA_KEEP_TICKS, None)
-
-    def _hear(self, k: int, msg: m.SimState) -> None:
-        if msg.robot_id == self.id:
-            return
-        if self._listen is not None:  # outside the area: never reaches this robot's receiver
-            area = self._listen.get(msg.tick - 1)  # msg.tick: the tick after its publication
-            if area is not None and cells.cell_of(msg.emu_x, msg.emu_y, self.s.radio.cell_m) not in area:
-                return
-        if self.faults.blocked(msg.robot_id, self.id, msg.tick - 1):  # sent during a partition or link fault
-            self.counts["dropped_fault"] += 1
-            return
-        self.counts["heard"] += 1
-        d = math.hypot(msg.emu_x - self.truth.x, msg.emu_y - self.truth.y)
-        bad = self.link_bad.get(msg.robot_id, False)
-        verdict = radio.decide(self.radio, self.seed, msg.robot_id, self.id, msg.tick, d, bad)
-        self.link_bad[msg.robot_id] = verdict.bad
-        if not verdict.delivered:
-            self.counts["dropped_" + verdict.cause] += 1
-            return
-        delay = int(math.ceil(verdict.latency_s / self.s.run.tick_s - 1e-9))
-        heapq.heappush(self.pending, (k + delay, msg.robot_id, msg.tick, msg))
-        b = int(round(verdict.latency_s * 1e3))
-        self.latency_hist[b] = self.latency_hist.get(b, 0) + 1
+        return self.rx.area_for(published_tick)
 
     def _deliver_due(self, k: int) -> None:
-        while self.pending and self.pending[0][0] <= k:
-            _, src, _, msg = heapq.heappop(self.pending)
-            self.counts["delivered"] += 1
-            old = self.neighbours.get(src)
+        for msg in self.rx.due(k):
+            old = self.neighbours.get(msg.robot_id)
             if old is None or msg.t_s > old.t:
-                self.neighbours[src] = _Neighbour(msg.t_s, msg.x, msg.y, msg.theta, msg.v, msg.w)
+                self.neighbours[msg.robot_id] = _Neighbour(msg.t_s, msg.x, msg.y, msg.theta, msg.v, msg.w)
 
     # ------------------------------------------------------------------ tick
 
@@ -235,28 +188,25 @@ class RobotNode:
         down = self.faults.robot_down(self.id, k)
         if down is not None:  # killed or frozen: no tick runs, nothing is heard or sent
             if down == "killed":
-                self.pending.clear()
+                self.rx.pending.clear()
                 self.neighbours.clear()
-            if self._listen is not None:  # where it stands: the area the host listens to
-                self._follow(k)
+            self.rx.follow(k, self.truth.x, self.truth.y)  # where it stands: the area the host listens to
             return []
         for msg in inbox:
             if isinstance(msg, m.SimState):
-                self._hear(k, msg)
+                self.rx.hear(k, msg, self.truth.x, self.truth.y, self.faults.blocked)
             elif isinstance(msg, m.TargetState):
                 self.target = msg
             elif isinstance(msg, PoseFix):
                 if msg.robot_id == self.id:
                     self.est = estimation.apply_fix(self.est, msg, self.est_p)
-            elif isinstance(msg, m.Impair):
-                self.radio = self.radio.updated(msg)
-            elif isinstance(msg, m.LinkImpair):
-                self.radio = self.radio.with_link(msg.a, msg.b, msg.loss, msg.latency_ms)
+            elif isinstance(msg, (m.Impair, m.LinkImpair)):
+                self.rx.impair(msg)
         self._deliver_due(k)
         timeout = s.radio.neighbour_timeout_s
         for rid in [r for r, n in self.neighbours.items() if t0 - n.t > timeout]:
             del self.neighbours[rid]
-            self.counts["forgotten"] += 1
+            self.rx.counts["forgotten"] += 1
         # neighbours' simulators (and the target) are extrapolated at constant velocity from
         # their stamps; the flocking law runs every `guidance_every` onboard steps
         nb = [(n.x, n.y, n.v * math.cos(n.theta), n.v * math.sin(n.theta), n.t) for _, n in sorted(self.neighbours.items())]
@@ -273,8 +223,7 @@ class RobotNode:
             if j % every == 0:
                 self._guide(t, nb, tg)
             self._step(t)
-        if self._listen is not None:
-            self._follow(k)
+        self.rx.follow(k, self.truth.x, self.truth.y)
         out: list[m.Message] = []
         k1 = k + 1
         t1 = k1 * s.run.tick_s
@@ -282,7 +231,7 @@ class RobotNode:
         if k1 % self.radio_every == 0:
             sx, sy, sth = self.sim
             out.append(m.SimState(self.id, k1, t1, sx, sy, wrap(sth), self.v_s, self.w_s, tr.x, tr.y))
-            self.counts["sent"] += 1
+            self.rx.counts["sent"] += 1
         out.append(m.Truth(self.id, k1, t1, tr.x, tr.y, wrap(tr.theta), tr.v, tr.w))
         e = self.est
         sig_v, sig_w = inner.sigma_hat(self.cs_v), inner.sigma_hat(self.cs_w)
@@ -315,19 +264,7 @@ class RobotNode:
         return out
 
     def stats(self, k: int) -> m.RadioStats:
-        c = self.counts
-        return m.RadioStats(
-            self.id,
-            k,
-            c["sent"],
-            c["heard"],
-            c["delivered"],
-            c["dropped_range"],
-            c["dropped_loss"],
-            c["dropped_fault"],
-            c["forgotten"],
-            tuple(sorted(self.latency_hist.items())),
-        )
+        return self.rx.stats(k)
 
     def _guide(self, t: float, nb: list[tuple[float, ...]], tg: tuple[float, ...]) -> None:
         """Simulator inputs (v_s, w_s) from the flocking law (4.3) at time t."""
@@ -365,10 +302,10 @@ class RobotNode:
         """A fresh process at tick ``k`` (``restart`` fault): estimate and simulator start at
         the robot's true pose, at rest; its radio counters (the emulated hardware's) go on."""
         tr = self.truth
-        # kept: the counters, the faults, and the listening areas (the robot has not moved)
-        kept = self.counts, self.latency_hist, self.faults, self.area, self._listen
+        rx, kept = self.rx, self.faults  # the radio hardware and the schedule stay
         self.__init__(self.s, self.id, self.seed, (tr.x, tr.y, tr.theta))  # type: ignore[misc]
-        self.counts, self.latency_hist, self.faults, self.area, self._listen = kept
+        self.rx, self.faults = rx, kept
+        rx.reboot()
         self.est = estimation.init(k * self.s.run.tick_s, tr.x, tr.y, tr.theta, self.est_p)
 
     def finish(self) -> list[m.Message]:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import heapq
 import math
+from collections.abc import Callable
 from typing import Any
 
 from fleet.sim import cells, radio
@@ -53,14 +54,19 @@ class Receiver:
         self._listen[k + 1] = self.area.cells
         self._listen.pop(k + 1 - AREA_KEEP_TICKS, None)
 
-    def hear(self, k: int, msg: Any, x: float, y: float) -> None:
-        """A broadcast reached the antenna at tick ``k``; the receiver is at ``(x, y)``."""
+    def hear(self, k: int, msg: Any, x: float, y: float, blocked: Callable[[int, int, int], bool] | None = None) -> None:
+        """A broadcast reached the antenna at tick ``k``; the receiver is at ``(x, y)``.
+        ``blocked(src, dst, sent_tick)``: a fault schedule's verdict on the link (a
+        partition, a link down), counted as ``dropped_fault``."""
         if msg.robot_id == self.me:
             return
         if self._listen is not None:  # outside the area: never reaches this receiver
             area = self._listen.get(msg.tick - 1)  # msg.tick: the tick after its publication
             if area is not None and cells.cell_of(msg.emu_x, msg.emu_y, self.spec.cell_m) not in area:
                 return
+        if blocked is not None and blocked(msg.robot_id, self.me, msg.tick - 1):  # sent during the fault
+            self.counts["dropped_fault"] += 1
+            return
         self.counts["heard"] += 1
         d = math.hypot(msg.emu_x - x, msg.emu_y - y)
         bad = self.link_bad.get(msg.robot_id, False)
@@ -82,8 +88,18 @@ class Receiver:
         self.counts["delivered"] += len(out)
         return out
 
-    def impair(self, change: m.Impair) -> None:
-        self.params = self.params.updated(change)
+    def impair(self, change: m.Impair | m.LinkImpair) -> None:
+        """A live change of the whole radio (``Impair``) or of one link (``LinkImpair``)."""
+        if isinstance(change, m.LinkImpair):
+            self.params = self.params.with_link(change.a, change.b, change.loss, change.latency_ms)
+        else:
+            self.params = self.params.updated(change)
+
+    def reboot(self) -> None:
+        """The vehicle's software restarted: link states, held messages and live impairments
+        are gone; the counters and the listening area (the hardware's; it has not moved) stay."""
+        self.params = radio.RadioParams.of(self.spec)
+        self.link_bad, self.pending = {}, []
 
     def stats(self, tick: int) -> m.RadioStats:
         c = self.counts

@@ -2,8 +2,11 @@
 every process's memory and every file of the run sampled as it goes: is anything growing,
 is anything lost?
 
-``fleet bench soak --robots 10 --duration-s 3600`` runs ``fleet run ch4-flock-30`` in
-realtime (with its recording) as a subprocess, changes the radio every ``--impair-every-s``
+``fleet bench soak --robots 10 --duration-s 3600`` runs ``ch4-flock-30`` in realtime (with
+its recording) as a subprocess, its target going round and round a closed path (an octagon
+of radius :data:`LOOP_RADIUS_M`, as a testbed's target would, instead of driving off in a
+straight line: the Zenoh router keeps a few kilobytes for every key expression it has ever
+seen, and a fleet that keeps entering new spatial cells keeps making new keys), changes the radio every ``--impair-every-s``
 (``fleet impair``: loss and latency alternate between two settings), samples each process's
 RSS and PSS and the size of each file of the run directory every ``--sample-every-s``, and
 reports per process the memory after the warm-up, at the end and its growth per hour (a
@@ -15,6 +18,7 @@ applied against those sent).
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 import tempfile
@@ -32,6 +36,22 @@ from fleet.wire import messages as m
 WARMUP_FRACTION = 0.2  # samples in the first fifth of the run are start-up, not growth
 IMPAIRMENTS = ((0.1, 20.0), (0.3, 100.0))  # (loss, latency ms) alternated by the live changes
 KIB_PER_MB = 1024.0
+LOOP_RADIUS_M = 40.0  # the target's octagon: 45 deg turns (Fig 4.8's), 245 m a lap, ~4 min at 1 m/s
+
+
+def loop_scenario(duration_s: float) -> str:
+    """``ch4-flock-30`` with its target going round the octagon for ``duration_s`` (TOML)."""
+    r = LOOP_RADIUS_M  # centred at (-r, 0): the first corner is the scenario's start, the origin
+    corners = [(r * math.cos(math.pi / 4 * j) - r, r * math.sin(math.pi / 4 * j)) for j in range(8)]
+    side = math.dist(corners[0], corners[1])
+    laps = math.ceil(duration_s * 1.0 / (8 * side)) + 1  # at the scenario's 1 m/s
+    points = (corners[1:] + corners[:1]) * laps
+    return "\n".join([
+        'extends = "ch4-flock-30"', "", "[run]",
+        f'description = "soak: ch4-flock-30 with its target round an octagon of radius {LOOP_RADIUS_M:g} m"', "",
+        "[target]", f"start_xy_m = [{corners[0][0]!r}, {corners[0][1]!r}]",
+        "waypoints_m = [" + ", ".join(f"[{x!r}, {y!r}]" for x, y in points) + "]", "",
+    ])  # fmt: skip
 
 
 def _memory(pid: int) -> tuple[float, float] | None:
@@ -58,7 +78,9 @@ def main(
     tmp = Path(tempfile.mkdtemp(prefix="fleet-soak-"))
     run_dir = tmp / "run"
     summary_path = tmp / "summary.json"
-    cmd = [sys.executable, "-m", "fleet.cli", "run", "ch4-flock-30", "--robots", str(robots), "--duration-s", str(duration_s),
+    scenario = tmp / "soak.toml"
+    scenario.write_text(loop_scenario(duration_s))
+    cmd = [sys.executable, "-m", "fleet.cli", "run", str(scenario), "--robots", str(robots), "--duration-s", str(duration_s),
            "--clock", "realtime", "--out", str(run_dir), "--summary-json", str(summary_path)]  # fmt: skip
     mem: dict[str, list[tuple[float, float, float]]] = {}  # process -> [(t, rss, pss)]
     files: dict[str, list[tuple[float, int]]] = {}
@@ -84,7 +106,8 @@ def main(
                 for f in run_dir.iterdir():
                     if f.is_file():
                         files.setdefault(f.name, []).append((t, f.stat().st_size))
-            if t >= next_impair and info.get("router_open"):
+            # the last change goes out a period before the run's end, so it lands inside the run
+            if t >= next_impair and next_impair + impair_every_s <= duration_s and info.get("router_open"):
                 loss, lat = IMPAIRMENTS[sent % len(IMPAIRMENTS)]
                 try:
                     control.send(m.Impair(loss=loss, latency_ms=lat), run_dir=run_dir, connect=None, run=None, at_s=None)
@@ -110,6 +133,7 @@ def main(
         "benchmark": "soak",
         "command": f"fleet bench soak --robots {robots} --duration-s {duration_s:g} --impair-every-s {impair_every_s:g} "
         f"--sample-every-s {sample_every_s:g}",
+        "scenario": f"ch4-flock-30, its target round an octagon of radius {LOOP_RADIUS_M:g} m",
         "robots": robots, "duration_s": duration_s, "impair_every_s": impair_every_s, "sample_every_s": sample_every_s,
         "processes": procs, "files": file_growth, "impairments_sent": sent,
         "live_changes_applied": summ.get("live_changes"), "ticks_completed": summ.get("ticks_completed"), "ticks": ticks,

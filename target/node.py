@@ -1,6 +1,7 @@
 """The target as a node: publishes its state once per tick.
 
-It drives the scenario's predefined path (:mod:`target.path`), or, with
+It drives the scenario's predefined path (:mod:`target.path`; its turn rate in ``w``, which
+only the weaving path has), or, with
 ``target.process_noise_psd_m2ps3 > 0``, the constant-velocity model with white-noise
 acceleration of (3.2), ``xi_{k+1} = F xi_k + w_k``, sampled at the tick from its own seeded
 stream (:func:`fleet.sim.streams.target_noise`).
@@ -14,7 +15,7 @@ from fleet.scenario import Scenario
 from fleet.sim import double_integrator as di
 from fleet.sim import streams
 from fleet.wire import messages as m
-from target.path import state_at
+from target.path import rates_at, state_at
 
 
 class TargetNode:
@@ -33,17 +34,19 @@ class TargetNode:
 
     def initial(self) -> m.TargetState:
         x, y, th, v = state_at(self.s.target, 0.0)
-        return m.TargetState(0, 0.0, x, y, th, v, 0.0)
+        return m.TargetState(0, 0.0, x, y, th, v, rates_at(self.s.target, 0.0)[1])
 
     def tick(self, k: int, inbox: list[m.Message]) -> list[m.Message]:
         t1 = (k + 1) * self.s.run.tick_s
+        w = 0.0
         if self.noise is None:
             x, y, th, v = state_at(self.s.target, t1)
+            w = rates_at(self.s.target, t1)[1]
         else:  # (3.2)
             self.xi = di.target_step(self.xi, self.noise, self.s.run.tick_s, self.rng)
             x, y, vx, vy = (float(c) for c in self.xi)
             th, v = math.atan2(vy, vx), math.hypot(vx, vy)
-        return [m.TargetState(k + 1, t1, x, y, th, v, 0.0)]
+        return [m.TargetState(k + 1, t1, x, y, th, v, w)]
 
     def finish(self) -> list[m.Message]:
         return []

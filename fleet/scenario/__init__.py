@@ -255,6 +255,17 @@ def validate(s: Scenario) -> None:
         tg.process_noise_psd_m2ps3 == 0 or not (tg.waypoints_m or tg.heading_schedule),
         "target.process_noise_psd_m2ps3 applies to a straight path only (no waypoints_m, no heading_schedule)",
     )
+    if tg.speed_wave_mps or tg.turn_wave_radps:
+        _require(tg.wave_radps > 0, "target: a weaving path (speed_wave_mps, turn_wave_radps) needs wave_radps > 0")
+        _require(
+            not (tg.waypoints_m or tg.heading_schedule or tg.process_noise_psd_m2ps3),
+            "target: a weaving path takes no waypoints_m, heading_schedule or process noise",
+        )
+        _require(
+            tg.speed_mps > abs(tg.speed_wave_mps),
+            f"target: a weaving path needs speed_mps > |speed_wave_mps| (it never stops), got {tg.speed_mps:g}, {tg.speed_wave_mps:g}",
+        )
+    _require(tg.wave_radps >= 0, "target.wave_radps must be >= 0")
     _require(0 < f.r_c_m < f.r_d_m < f.r_i_m, f"need 0 < flocking.r_c_m < r_d_m < r_i_m, got {f.r_c_m}, {f.r_d_m}, {f.r_i_m}")
     _require(0 < f.R_c_m < f.R_d_m, f"need 0 < flocking.R_c_m < R_d_m, got {f.R_c_m}, {f.R_d_m}")
     for k in ("k_v", "k_omega", "k_1", "k_2", "h", "turn_rate_max_rps"):

@@ -47,6 +47,12 @@ class TargetSpec:
     # white-noise acceleration of this power spectral density (m^2/s^3) on a straight path:
     # the constant-velocity target with process noise of (3.2); 0: exactly the path
     process_noise_psd_m2ps3: float = 0.0
+    # a weaving path (Fig 2.6): speed speed_mps + speed_wave_mps sin(wave_radps t) and turn
+    # rate turn_wave_radps sin(wave_radps t) (counter-clockwise positive, as heading_rad);
+    # 0 amplitudes: the straight path
+    speed_wave_mps: float = 0.0
+    turn_wave_radps: float = 0.0
+    wave_radps: float = 0.0
 
 
 @dataclass(frozen=True)

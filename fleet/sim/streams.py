@@ -19,6 +19,8 @@ stream              draws                                                  key
 ``AGENT_START``     the Chapter 3 agents' start positions and velocities   seed
 ``TARGET_NOISE``    the target's process noise (3.2)                       seed
 ``TARGET_FIX``      one agent's measurements of the target (3.3)           seed, robot id
+``UAV_START``       the Chapter 2 UAVs' start ranges, bearings, headings   seed
+``UAV_CAMERA``      one UAV camera's centroid noise (2.3)                  seed, robot id
 ==================  =====================================================  =================
 
 Counter-based streams of the radio (:func:`fleet.sim.radio.uniform`, a hash of seed,
@@ -37,6 +39,8 @@ CALIBRATION = 0xCA1B
 AGENT_START = 0xA9E27
 TARGET_NOISE = 0x7A29E7
 TARGET_FIX = 0x7F1C
+UAV_START = 0x0A757
+UAV_CAMERA = 0x0AC4
 RADIO_LOSS = 1
 RADIO_JITTER = 3
 
@@ -71,3 +75,11 @@ def target_noise(seed: int) -> np.random.Generator:
 
 def target_fix(seed: int, robot_id: int) -> np.random.Generator:
     return np.random.default_rng([seed, TARGET_FIX, robot_id])
+
+
+def uav_start(seed: int) -> np.random.Generator:
+    return np.random.default_rng([seed, UAV_START])
+
+
+def uav_camera(seed: int, robot_id: int) -> np.random.Generator:
+    return np.random.default_rng([seed, UAV_CAMERA, robot_id])

@@ -4,7 +4,7 @@ Nodes speak in *topics* (``robot/3/sim``); a transport maps a topic to a key exp
 ``fleet/<run>/<topic>``. The ``<run>`` segment keeps concurrent runs apart. Patterns use
 Zenoh's chunk wildcards: ``*`` matches one chunk, ``**`` any number of chunks.
 
-*Spatial* topics (:data:`SPATIAL`: the robots' simulator states, the agents' broadcasts) carry the sender's cell
+*Spatial* topics (:data:`SPATIAL`: the robots' simulator states, the agents' and UAVs' broadcasts) carry the sender's cell
 (:mod:`fleet.wire.cellid`) as one more chunk, ``fleet/<run>/robot/3/sim/4_-1``, so that a robot
 subscribes only to the cells around it; a subscriber to the topic pattern itself hears
 every cell.
@@ -27,6 +27,9 @@ IMPAIR = "control/impair"
 # estimate (spatial, like a robot's simulator state), and the agent's telemetry
 AGENT_STATE = "agent/{robot_id}/state"
 AGENT_TELEMETRY = "agent/{robot_id}/telemetry"
+# Chapter 2 UAVs (fleet.wire.uavs): the broadcast of a UAV's phase (spatial) and its telemetry
+UAV_STATE = "uav/{robot_id}/state"
+UAV_TELEMETRY = "uav/{robot_id}/telemetry"
 FAULT = "control/fault"
 IMPAIR_LINK = "control/impair-link"
 
@@ -42,9 +45,11 @@ ROBOT_TELEMETRY = pattern(TELEMETRY)
 ROBOT_STATS = pattern(STATS)
 AGENT_STATES = pattern(AGENT_STATE)
 AGENT_TELEMETRIES = pattern(AGENT_TELEMETRY)
+UAV_STATES = pattern(UAV_STATE)
+UAV_TELEMETRIES = pattern(UAV_TELEMETRY)
 
 
-SPATIAL = (SIM, AGENT_STATE)  # templates whose keys end in the sender's cell
+SPATIAL = (SIM, AGENT_STATE, UAV_STATE)  # templates whose keys end in the sender's cell
 _SPATIAL_PATTERNS = tuple(pattern(t) for t in SPATIAL)
 
 

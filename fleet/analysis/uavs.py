@@ -30,6 +30,7 @@ from fleet.analysis import metrics
 from fleet.analysis.record import Record, register_observer
 from fleet.control import uav_estimator as E
 from fleet.control.unicycle import wrap_array
+from fleet.scenario import Scenario
 from fleet.wire.uavs import UAVTelemetry
 
 KIND = "uav"
@@ -129,6 +130,17 @@ def target_bounds(rec: Record) -> tuple[float, float]:
     return mu, d
 
 
+def target_motion_bounds(s: Scenario) -> tuple[float, float]:
+    """``mu`` and ``d`` of (2.7) from the scenario's target (the views' bound, known before
+    the run): a straight path ``(V, 0)``, the weaving path ``(V + |A|, hypot(|A| W, (V + |A|) |B|))``;
+    a path that turns in an instant (waypoints, a heading schedule) has no ``d`` (inf)."""
+    tg = s.target
+    mu = tg.speed_mps + abs(tg.speed_wave_mps)
+    if tg.waypoints_m or tg.heading_schedule:
+        return mu, math.inf
+    return mu, math.hypot(abs(tg.speed_wave_mps) * tg.wave_radps, mu * abs(tg.turn_wave_radps))
+
+
 def theorem1_bound(rec: Record, t_s: np.ndarray) -> np.ndarray:
     """Theorem 1's bound at the capture times ``t_s`` of one UAV (from its first frame)."""
     p = rec.s.uavs.estimator
@@ -167,7 +179,7 @@ def uav_metrics(rec: Record) -> dict[str, float | int]:
         out["uav_target_position_error_final_m"] = float(np.nanmax(np.nanmean(pos_err[kf:], axis=0)))
     t_end = (len(err) - 1) * tick
     c = u.estimator.filter_bandwidth_radps
-    worst_final = worst_after = margin = -math.inf
+    worst_final = worst_after = margin = -math.inf  # (nan below when no frame qualifies)
     violations, samples = 0, 0
     for i in range(n):
         got = estimate_errors(rec, i)
@@ -189,8 +201,8 @@ def uav_metrics(rec: Record) -> dict[str, float | int]:
         p = u.estimator
         out.update(
             {
-                "uav_velocity_error_final_mps": worst_final,
-                "uav_velocity_error_after_transient_max_mps": worst_after,
+                "uav_velocity_error_final_mps": worst_final if worst_final > -math.inf else math.nan,
+                "uav_velocity_error_after_transient_max_mps": worst_after if worst_after > -math.inf else math.nan,
                 "uav_theorem1_precision_mps": float(E.estimation_error_bound(math.inf, p, mu, d, 0.0)),
                 "uav_theorem1_worst_excess_mps": margin,  # < 0: inside the bound at every frame
                 "uav_theorem1_violations": violations,

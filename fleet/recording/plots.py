@@ -11,7 +11,12 @@ Drawn from a recording read back by :mod:`fleet.recording.readback`:
 * ``distances.png`` minimum robot-robot, robot-target and simulator-simulator distances
   against time with the contact distance and r_c;
 * ``tracking_error.png`` ||q_i - q_s^i|| of every robot against time (and the maximum);
-* ``l1_estimates.png`` the L1 estimates sigma_hat_v, sigma_hat_w (L1 inner loops only).
+* ``l1_estimates.png`` the L1 estimates sigma_hat_v, sigma_hat_w (L1 inner loops only);
+* Chapter 3 agents: ``agent_velocities.png``, ``target_estimates.png``;
+* Chapter 2 UAVs: ``uav_range_eta.png`` rho and eta_r of every UAV (cf. Figs 2.3b-2.6b),
+  ``uav_estimates.png`` the target's speed and heading estimates (2.12) against the truth
+  and the estimation error against Theorem 1's bound, ``uav_phases.png`` the phase
+  differences of a cooperative run (cf. Fig 2.8b).
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import pdist
 
+from fleet.analysis import uavs
 from fleet.analysis.record import Record
 from fleet.recording.readback import Recording
 
@@ -280,6 +286,78 @@ def target_estimates(rec: Record, path: Path) -> Path:
     return path
 
 
+def uav_range_eta(rec: Record, path: Path) -> Path:
+    """Figs 2.3b-2.6b: rho (desired dashed) and eta_r of every UAV."""
+    g, n, t = uavs.geometry(rec), rec.truth.shape[1], _time(rec)
+    rho_d = uavs.per_uav(rec.s.uavs.desired_ranges_m, n)
+    cols = _colors(n)
+    fig = _figure(6.5, 5.0)
+    axs = fig.subplots(2, 1, sharex=True)
+    for i in range(n):
+        axs[0].plot(t, g["rho"][:, i], color=cols[i], label=f"UAV {i}")
+        axs[0].axhline(rho_d[i], color=cols[i], ls="--", lw=0.7)
+        axs[1].plot(t, np.degrees(g["eta_r"][:, i]), color=cols[i])
+    axs[0].set_ylabel("rho [m]")
+    axs[1].set_ylabel("eta_r [deg]")
+    axs[1].set_xlabel("time [s]")
+    axs[0].legend(loc="best")
+    axs[0].set_title(f"range and relative angle ({rec.s.uavs.law} law, {rec.s.uavs.feedback} fed)")
+    fig.align_ylabels(axs)
+    fig.savefig(path)
+    return path
+
+
+def uav_estimates(rec: Record, path: Path) -> Path:
+    """The estimator (2.8)-(2.12) of every UAV: V_t and psi_t estimates against the truth,
+    |omega_e - omega| against Theorem 1's bound (log scale)."""
+    n = rec.truth.shape[1]
+    cols = _colors(n)
+    w = uavs.target_velocity(rec)
+    t = _time(rec)
+    fig = _figure(6.5, 6.5)
+    axs = fig.subplots(3, 1, sharex=True)
+    axs[0].plot(t, np.hypot(w[:, 0], w[:, 1]), "k--", lw=1.4, label="target")
+    axs[1].plot(t, np.degrees(np.arctan2(w[:, 0], w[:, 1])), "k--", lw=1.4)
+    for i in range(n):
+        got = uavs.estimate_errors(rec, i)
+        if got is None:
+            continue
+        t_c, err, we = got
+        axs[0].plot(t_c, np.hypot(we[:, 0], we[:, 1]), color=cols[i], label=f"UAV {i}")
+        axs[1].plot(t_c, np.degrees(np.arctan2(we[:, 0], we[:, 1])), color=cols[i])
+        axs[2].semilogy(t_c, np.maximum(err, 1e-6), color=cols[i])
+        axs[2].semilogy(t_c, uavs.theorem1_bound(rec, t_c), color=cols[i], ls="--", lw=0.7)
+    axs[0].set_ylabel("V_t [m/s]")
+    axs[1].set_ylabel("psi_t [deg]")
+    axs[2].set_ylabel("|omega_e - omega| [m/s]")
+    axs[2].set_xlabel("time [s]")
+    axs[0].legend(loc="best")
+    axs[0].set_title("target velocity estimates (2.12); Theorem 1's bound dashed")
+    fig.align_ylabels(axs)
+    fig.savefig(path)
+    return path
+
+
+def uav_phases(rec: Record, path: Path) -> Path:
+    """Fig 2.8b: theta_{i+1} - theta_i of each link of the string against its desired value."""
+    pe = uavs.phase_errors_deg(rec, uavs.geometry(rec)["theta"])
+    ph = np.array(rec.s.uavs.phases_deg, dtype=float)
+    t, n = _time(rec), pe.shape[1] + 1
+    cols = _colors(n)
+    fig = _figure(6.5, 3.5)
+    ax = fig.add_subplot(1, 1, 1)
+    for i in range(n - 1):
+        want = float(np.degrees(np.angle(np.exp(1j * np.radians(ph[i + 1] - ph[i])))))
+        ax.plot(t, pe[:, i] + want, color=cols[i + 1], label=f"theta_{i + 1} - theta_{i}")
+        ax.axhline(want, color=cols[i + 1], ls="--", lw=0.7)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("phase difference [deg]")
+    ax.set_title("cooperative tracking (2.32)")
+    ax.legend(loc="best")
+    fig.savefig(path)
+    return path
+
+
 def render(r: Recording, out_dir: str | Path, snapshot_times_s: Sequence[float] | None = None) -> list[Path]:
     """Write every figure of a run into ``out_dir``; return the paths."""
     import matplotlib  # deferred: see _figure
@@ -301,6 +379,11 @@ def render(r: Recording, out_dir: str | Path, snapshot_times_s: Sequence[float] 
             paths.append(agent_velocities(rec, out / "agent_velocities.png"))
             if rec.s.agents.estimate:
                 paths.append(target_estimates(rec, out / "target_estimates.png"))
+        if "uav_estimate" in rec.extra:  # the Chapter 2 UAVs
+            paths.append(uav_range_eta(rec, out / "uav_range_eta.png"))
+            paths.append(uav_estimates(rec, out / "uav_estimates.png"))
+            if rec.s.uavs.law == "cooperative" and rec.s.run.robots > 1:
+                paths.append(uav_phases(rec, out / "uav_phases.png"))
     return paths
 
 

@@ -1,4 +1,4 @@
-"""``fleet study sampled|robustness|naive-regime|chapter3|rejoin --out DIR``: the studies of the
+"""``fleet study sampled|robustness|naive-regime|chapter2|chapter3|rejoin --out DIR``: the studies of the
 README (:mod:`fleet.lab.studies`), resumable like a sweep, printed as Markdown tables."""
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ DEFAULT_SEEDS = {
     "sampled": [0],
     "robustness": [0, 1, 2, 3, 4],
     "naive-regime": [0, 1, 2],
+    "chapter2": [0, 1, 2, 3, 4],
     "chapter3": [0, 1, 2, 3, 4],
     "rejoin": [0, 1, 2, 3, 4],
 }
@@ -35,6 +36,8 @@ def cmd_study(args: argparse.Namespace) -> int:
         text += "\n\nLargest T_s within the d_e tube: " + ", ".join(f"{k}: {v}" for k, v in rep["largest_in_tube"].items())
     elif args.study == "robustness":
         text = markdown(studies.robustness(args.out, **kw)["rows"])
+    elif args.study == "chapter2":
+        text = markdown(studies.chapter2(args.out, **kw)["rows"])
     elif args.study == "chapter3":
         text = markdown(studies.chapter3(args.out, **kw)["rows"])
     elif args.study == "rejoin":
@@ -52,7 +55,9 @@ def register(sub: Any) -> None:
     p.add_argument("study", choices=sorted(DEFAULT_SEEDS), help="which study")
     p.add_argument("--out", type=Path, required=True, help="study directory (resumed if it holds runs)")
     p.add_argument(
-        "--seeds", type=id_list, help="seeds (default: sampled 0, robustness 0-4, naive-regime 0-2, chapter3 0-4, rejoin 0-4)"
+        "--seeds",
+        type=id_list,
+        help="seeds (default: sampled 0, robustness 0-4, naive-regime 0-2, chapter2 0-4, chapter3 0-4, rejoin 0-4)",
     )
     p.add_argument("--jobs", type=int, default=1, help="parallel runs (default 1)")
     p.add_argument("--robots", type=int, help="robots per fleet run (default: the study's)")

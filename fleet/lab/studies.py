@@ -13,6 +13,9 @@ one command (``fleet study NAME``) over lockstep, seeded runs, so their tables a
   gain, the body radius and the start density.
 * :func:`chapter3` (Section 3.5): the double-integrator agents' three claims over seeds,
   the estimator under radio loss and latency, and the L1 agents against a PD loop.
+* :func:`chapter2` (Section 2.6): the UAVs' orbits with each guidance law, the estimator
+  against Theorem 1, the static law failing on the moving target, and the cooperative
+  phases under radio loss and latency.
 * :func:`rejoin` (faults on a schedule): how long the flock takes to re-form after a
   partition of two halves and after a robot restarts.
 """
@@ -332,6 +335,91 @@ def chapter3(
             ("final disagreement (m, max)", "consensus_disagreement_final_m"),
         ):
             row[col] = "told" if told else max(r.get(key, math.nan) for r in runs)
+        rows.append(row)
+    report = {"seeds": list(seeds), "rows": rows}
+    (out / "study.json").write_text(json.dumps(report, indent=1, default=str) + "\n")
+    return report
+
+
+CV, TV, COOP = "ch2-constant-velocity", "ch2-time-varying", "ch2-cooperative-3"
+CH2_ROWS: tuple[tuple[str, str, dict[str, Any]], ...] = (  # label, scenario, overrides
+    ("static target, (2.16), camera and estimator (Fig 2.3)", "ch2-static", {}),
+    ("10 m/s target, (2.25), camera and estimator (Fig 2.4)", CV, {}),
+    ("10 m/s target, (2.25), true target velocity", CV, {"uavs": {"feedback": "truth"}}),
+    ("10 m/s target, (2.16) as in [61] (Fig 2.5)", "ch2-constant-velocity-2-16", {}),
+    ("10 m/s target, (2.25), Gamma_c = 2000 and 1 px noise (not in the thesis)", CV, {"uavs": {"estimator": {"gain": 2000.0}}}),
+    (
+        "10 m/s target, (2.25), Gamma_c = 2000, noise-free camera (Theorem 1's conditions)",
+        CV,
+        {"uavs": {"estimator": {"gain": 2000.0}, "camera": {"noise_std_px": 0.0}}},
+    ),
+    ("10 m/s target, (2.25), 0.5 s camera latency (not in the thesis)", CV, {"uavs": {"camera_latency_s": 0.5}}),
+    ("weaving target, (2.29), true target motion (Fig 2.6)", TV, {}),
+    ("weaving target, (2.29) fed by the estimator (not in the thesis)", TV, {"uavs": {"feedback": "estimate"}}),
+    (
+        "weaving target, (2.25) fed by the estimator (the flight test's law)",
+        TV,
+        {"uavs": {"law": "constant-velocity", "feedback": "estimate"}},
+    ),
+    ("3 UAVs, (2.32), string topology (Fig 2.8)", COOP, {}),
+    ("3 UAVs, 30 % loss, 200 ms latency (not in the thesis)", COOP, {"radio": {"loss": 0.3, "latency_ms": 200.0}}),
+    ("3 UAVs, 50 % loss, 1 s latency", COOP, {"radio": {"loss": 0.5, "latency_ms": 1000.0}}),
+    ("3 UAVs, 80 % loss, 2 s latency", COOP, {"radio": {"loss": 0.8, "latency_ms": 2000.0}}),
+    (
+        "3 UAVs, 30 % loss, 200 ms latency, phases not carried forward",
+        COOP,
+        {"radio": {"loss": 0.3, "latency_ms": 200.0}, "uavs": {"extrapolate_phases": False}},
+    ),
+    (
+        "3 UAVs, 50 % loss, 1 s latency, phases not carried forward",
+        COOP,
+        {"radio": {"loss": 0.5, "latency_ms": 1000.0}, "uavs": {"extrapolate_phases": False}},
+    ),
+)
+
+
+def chapter2(
+    out: Path,
+    seeds: Sequence[int] = (0, 1, 2, 3, 4),
+    jobs: int = 1,
+    robots: int | None = None,
+    duration_s: float | None = None,
+    progress: Callable[[int, int, float], None] | None = None,
+) -> dict[str, Any]:
+    """Section 2.6 over seeds: one row per (scenario, change), the worst case over the seeds
+    of every column (the metrics of :mod:`fleet.analysis.uavs`; "final": over the last two
+    orbit periods). ``robots`` is ignored (each scenario has the thesis's count)."""
+    got: dict[str, dict[str, Any]] = {}
+    for ref in dict.fromkeys(r[1] for r in CH2_ROWS):
+        todo = [
+            (json.dumps([label, seed]), sc.merge(_fleet_over(None, duration_s), over), seed)
+            for label, r, over in CH2_ROWS
+            if r == ref
+            for seed in seeds
+        ]
+        for _, over, _ in todo[:: len(seeds)]:
+            sc.load(ref).replace(**over)  # every row loads before any run (a one-line error otherwise)
+        got.update(sw.run_all(ref, todo, out, jobs, progress))
+    worst = lambda runs, key: max((r.get(key, math.nan) for r in runs), key=lambda v: -math.inf if v != v else v)  # noqa: E731
+    rows = []
+    for label, ref, _ in CH2_ROWS:
+        runs = [got[json.dumps([label, seed])] for seed in seeds]
+        coop = "uav_phase_error_final_deg" in runs[0]
+        row: dict[str, Any] = {
+            "scenario": ref,
+            "change": label,
+            "seeds": len(runs),
+            "final |rho - rho_d| (m)": worst(runs, "uav_range_error_final_m"),
+            "final max |rho - rho_d| (m)": worst(runs, "uav_range_error_final_max_m"),
+            "settled within 2 % (s)": worst(runs, "uav_range_settled_s"),
+            "final max |eta_r| (deg)": worst(runs, "uav_eta_r_final_max_deg"),
+            "final |omega_e - omega| (m/s)": worst(runs, "uav_velocity_error_final_mps"),
+            "max after transient (m/s)": worst(runs, "uav_velocity_error_after_transient_max_mps"),
+            "Theorem 1 precision (m/s)": worst(runs, "uav_theorem1_precision_mps"),
+            "frames outside the bound": sum(r.get("uav_theorem1_violations", 0) for r in runs),
+            "final phase error (deg)": worst(runs, "uav_phase_error_final_deg") if coop else "-",
+            "phases settled within 2 deg (s)": worst(runs, "uav_phase_settled_s") if coop else "-",
+        }
         rows.append(row)
     report = {"seeds": list(seeds), "rows": rows}
     (out / "study.json").write_text(json.dumps(report, indent=1, default=str) + "\n")

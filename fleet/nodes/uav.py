@@ -19,7 +19,8 @@ sends. Inside, two layers, as in the other vehicle kinds:
   topology with the neighbours' phases heard on the radio (carried forward at their
   reported rate). ``feedback = "truth"`` feeds the law the target's true state (the
   thesis's comparison and its assumption for (2.29) and (2.32)); the camera and the
-  estimator still run, so the estimate can be checked against Theorem 1 either way.
+  estimator still run (unless ``camera_on = false``), so the estimate can be checked
+  against Theorem 1 either way.
 
 Truth leaves the node on the ``truth`` topic as ``(x, y, heading, speed, turn rate)`` in the
 meaning every vehicle's truth has (heading from east, counter-clockwise; the thesis's psi is
@@ -83,6 +84,7 @@ class UAVsSpec:
     camera: U.CameraParams = U.CameraParams()
     estimator: E.EstimatorParams = E.EstimatorParams()
     extrapolate_phases: bool = True  # carry a neighbour's phase forward at its reported rate
+    camera_on: bool = True  # false (feedback = "truth" only): no frames, no estimator (the UAVs are told the target)
 
 
 def per_uav(values: tuple[float, ...], i: int) -> float:
@@ -104,6 +106,7 @@ def _validate(u: UAVsSpec) -> None:
     need(0 < u.speed_min_mps < u.speed_max_mps, "need 0 < speed_min_mps < speed_max_mps")
     need(u.turn_rate_limit_radps >= 0, "turn_rate_limit_radps must be >= 0 (0: none)")
     need(u.frame_period_s > 0 and u.camera_latency_s >= 0, "need frame_period_s > 0 and camera_latency_s >= 0")
+    need(u.camera_on or u.feedback == "truth", "camera_on = false needs feedback = 'truth' (the law would see nothing)")
     c = u.camera
     need(c.focal_length_px > 0 and c.width_px > 0 and c.height_px > 0 and c.noise_std_px >= 0, "camera: bad intrinsics")
     e = u.estimator
@@ -238,7 +241,7 @@ class UAVNode:
         self.frames: deque[_Frame] = deque()
         self.frames_lost = 0
         self.truth: m.TargetState | None = None
-        self.truth_prev: m.TargetState | None = None
+        self.truth_log: deque[m.TargetState] = deque(maxlen=3)  # the last three, one tick apart
         # software: the fixes, the estimator, the gimbal's aim
         self.est: E.EstimatorState | None = None
         self.est_t = -1.0
@@ -314,14 +317,22 @@ class UAVNode:
         return _Picture(x + wx * (t - t_c), y + wy * (t - t_c), wx, wy, accel, turn)
 
     def _true(self, t: float) -> _Picture | None:
-        """The target's true state (of this tick), carried to ``t``; its speed rate by a
-        difference of the last two states."""
+        """The target's true state (of this tick), carried to ``t``; its speed rate over the
+        coming tick from the last three states (a quadratic through them, extrapolated: the
+        speed (2.29b) then gives the UAV keeps V_g / V_t to O(tick^3) per tick, where a
+        backward difference, a tick late, lets it drift by ~4 % over 1000 s)."""
         tg = self.truth
         if tg is None:
             return None
         vx, vy = tg.v * math.cos(tg.theta), tg.v * math.sin(tg.theta)
-        prev = self.truth_prev
-        accel = (tg.v - prev.v) / (tg.t_s - prev.t_s) if prev is not None and tg.t_s > prev.t_s else 0.0
+        v = [x.v for x in self.truth_log]
+        dt = self.tick_s
+        if len(v) == 3:
+            accel = (2.0 * v[2] - 3.0 * v[1] + v[0]) / dt
+        elif len(v) == 2:
+            accel = (v[1] - v[0]) / dt
+        else:
+            accel = 0.0
         dt = t - tg.t_s
         return _Picture(tg.x + vx * dt, tg.y + vy * dt, vx, vy, accel, -tg.w)  # w: counter-clockwise; psi_t': clockwise
 
@@ -366,7 +377,10 @@ class UAVNode:
         st = self.state
         for msg in inbox:
             if isinstance(msg, m.TargetState):
-                self.truth_prev, self.truth = self.truth, msg
+                if self.truth_log and msg.tick != self.truth_log[-1].tick + 1:
+                    self.truth_log.clear()  # not one tick apart: no rate from these
+                self.truth = msg
+                self.truth_log.append(msg)
             elif isinstance(msg, UAVState):
                 self.radio.hear(k, msg, st.x_m, st.y_m)
             elif isinstance(msg, m.Impair):
@@ -384,7 +398,7 @@ class UAVNode:
             self.aim = (seen.x, seen.y)
         elif self.aim is None and self.truth is not None:
             self.aim = (self.truth.x, self.truth.y)
-        if k % self.frame_every == 0:
+        if self.u.camera_on and k % self.frame_every == 0:
             self._capture(k, t)
         while self.frames and self.frames[0].due <= k:
             self._take(self.frames.popleft())

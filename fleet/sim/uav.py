@@ -53,6 +53,7 @@ illustrative.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -235,14 +236,22 @@ def _rz(a: float) -> np.ndarray:
     return np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+@functools.lru_cache(maxsize=64)
 def inertial_to_body(att: Attitude) -> np.ndarray:
-    """B_I R: coordinates in {I} (east, north, up) to {B} (forward, right, down)."""
-    return _rx(att.roll_rad) @ _ry(att.pitch_rad) @ _rz(att.yaw_rad) @ _ENU_TO_NED
+    """B_I R: coordinates in {I} (east, north, up) to {B} (forward, right, down).
+
+    Cached (read-only): a frame's attitude serves its gimbal, its projection and its (2.4)."""
+    r = _rx(att.roll_rad) @ _ry(att.pitch_rad) @ _rz(att.yaw_rad) @ _ENU_TO_NED
+    r.setflags(write=False)
+    return r
 
 
+@functools.lru_cache(maxsize=64)
 def body_to_camera(g: Gimbal) -> np.ndarray:
-    """C_B R: coordinates in {B} to {C} (optical axis, image right, image down)."""
-    return _ry(g.tilt_rad) @ _rz(g.pan_rad)
+    """C_B R: coordinates in {B} to {C} (optical axis, image right, image down); cached, read-only."""
+    r = _ry(g.tilt_rad) @ _rz(g.pan_rad)
+    r.setflags(write=False)
+    return r
 
 
 def inertial_to_camera(att: Attitude, g: Gimbal) -> np.ndarray:

@@ -24,6 +24,7 @@ from fleet.analysis import metrics
 from fleet.analysis import uavs as ua
 from fleet.analysis.record import Record, recorded_patterns
 from fleet.control import uav_guidance as G
+from fleet.lab import studies
 from fleet.nodes import uav
 from fleet.runtime import inproc
 from fleet.wire import keys
@@ -190,6 +191,17 @@ def test_latency_grows_the_phase_error_unless_phases_are_carried_forward():
     assert fwd["radio_dropped_loss"] > 0 and fwd["radio_latency_p50_ms"] == 1000.0
     assert fwd["uav_phase_error_final_max_deg"] < 1.0
     assert stale["uav_phase_error_final_deg"] > 5.0 and stale["uav_phase_settled_s"] == math.inf
+
+
+def test_the_chapter2_study_end_to_end(tmp_path):
+    """`fleet study chapter2`: every row runs and loads; a second call resumes (runs nothing)."""
+    rep = studies.chapter2(tmp_path / "c2", seeds=[0], duration_s=1.0)
+    assert [r["change"] for r in rep["rows"]] == [label for label, _, _ in studies.CH2_ROWS]
+    coop = [r for r in rep["rows"] if r["scenario"] == "ch2-cooperative-3"]
+    assert coop and all(isinstance(r["final phase error (deg)"], float) for r in coop)
+    assert all(r["final phase error (deg)"] == "-" for r in rep["rows"] if r not in coop)
+    again = studies.chapter2(tmp_path / "c2", seeds=[0], duration_s=1.0)
+    assert json.dumps(again["rows"], default=str) == json.dumps(rep["rows"], default=str)
 
 
 # ----------------------------------------------------------------------------- over Zenoh

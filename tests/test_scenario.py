@@ -24,6 +24,12 @@ def test_builtin_scenarios_load_and_meet_the_design_conditions(name):
         if s.agents.control == "l1":
             assert 0 < agent.l1_norm_bound(s) < 1
         return
+    if s.run.vehicle == "uav":  # Chapter 2: the UAVs' own checks at load (fleet/nodes/uav.py)
+        u = s.uavs
+        assert u.estimator.velocity_bound_mps >= s.target.speed_mps + abs(s.target.speed_wave_mps)
+        if u.law == "cooperative":
+            assert len({v / r for v, r in zip(u.speeds_mps, u.desired_ranges_m)}) == 1  # Assumption 1
+        return
     assert f.r_c_m - 2 * s.design.d_e_m >= 2 * s.arena.body_radius_m
     if s.inner.kind == "l1":
         assert d["l1_norm_v"] * s.design.lipschitz_v < 1 and d["l1_norm_w"] * s.design.lipschitz_w < 1

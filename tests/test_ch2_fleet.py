@@ -68,9 +68,9 @@ def test_the_collector_records_the_uavs_topics_and_refuses_impostors():
     assert keys.UAV_TELEMETRIES in recorded_patterns()
     rec, _ = _run("ch2-cooperative-3", 0.5)
     fields = [0.1, 5.0, 0.0, 10.0, 0.0, 0.0, 0.0, 0.2, 1.0, 2.0, 3.0, 4.0, 0.5, 0.0]
-    good = UAVTelemetry(2, 3, 0.3, *fields, 1, 0.1)
-    bad_id = UAVTelemetry(3, 3, 0.3, *fields, 1, 0.1)  # the fleet has UAVs 0..2
-    bad_tick = UAVTelemetry(0, 10**6, 0.3, *fields, 1, 0.1)
+    good = UAVTelemetry(2, 3, 0.3, *fields, 1, 0.1, 0)
+    bad_id = UAVTelemetry(3, 3, 0.3, *fields, 1, 0.1, 0)  # the fleet has UAVs 0..2
+    bad_tick = UAVTelemetry(0, 10**6, 0.3, *fields, 1, 0.1, 0)
     assert rec.observe([good, bad_id, bad_tick]) == 2
     assert rec.extra["uav_estimate"][3, 2].tolist() == [0.2, 3.0, 4.0, 1.0, 2.0, 0.5]
 
@@ -147,7 +147,7 @@ def test_a_static_target_is_orbited_at_rho_d_with_2_16_and_the_estimate_obeys_th
     g = ua.geometry(rec)
     v = np.array([G.lyapunov(e, r, rho_d) for e, r in zip(g["eta_r"][:, 0], g["rho"][:, 0])])
     assert v[-1] < 1e-3 * v[0]
-    assert out["uav_theorem1_violations"] == 0 and out["uav_estimator_frames"] == SINGLE_S / 0.2
+    assert out["uav_theorem1_violations"] == 0 and out["uav_estimator_frames"] == SINGLE_S / 0.2 and out["uav_frames_lost"] == 0
     assert out["uav_velocity_error_final_mps"] < 0.1 * out["uav_theorem1_precision_mps"]
 
 

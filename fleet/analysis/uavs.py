@@ -49,6 +49,7 @@ def _observe(rec: Record, msg: UAVTelemetry) -> bool:
     est = (msg.est_t_s, msg.omega_e_x, msg.omega_e_y, msg.omega_hat_x, msg.omega_hat_y, msg.x_tilde)
     rec.channel("uav_estimate", 6)[k, i] = est if msg.est_t_s >= 0 else (np.nan,) * 6
     rec.channel("uav_neighbours", 1)[k, i] = msg.neighbours
+    rec.channel("uav_frames_lost", 1)[k, i] = msg.frames_lost
     return True
 
 
@@ -58,8 +59,13 @@ register_observer(UAVTelemetry, _observe)
 # ----------------------------------------------------------------------------- geometry
 
 
+def value_of(values: tuple[float, ...], i: int) -> float:
+    """UAV i's value of a ``[uavs]`` list (one value for every UAV, or one per UAV)."""
+    return values[0] if len(values) == 1 else values[i]
+
+
 def per_uav(values: tuple[float, ...], n: int) -> np.ndarray:
-    return np.array(values * n if len(values) == 1 else values, dtype=float)[:n]
+    return np.array([value_of(values, i) for i in range(n)], dtype=float)
 
 
 def geometry(rec: Record) -> dict[str, np.ndarray]:
@@ -173,6 +179,9 @@ def uav_metrics(rec: Record) -> dict[str, float | int]:
         "uav_eta_r_final_max_deg": float(np.degrees(np.nanmax(np.abs(g["eta_r"][kf:])))),
         "uav_min_range_m": float(np.nanmin(g["rho"])),
     }
+    lost = rec.extra.get("uav_frames_lost")
+    if lost is not None and np.isfinite(lost).any():
+        out["uav_frames_lost"] = int(np.nansum(np.nanmax(lost[..., 0], axis=0)))
     seen = rec.extra.get("uav_seen")
     if seen is not None and np.isfinite(seen[kf:, :, 2]).any():
         pos_err = np.linalg.norm(seen[:, :, 2:4] - rec.target[:, None, :2], axis=-1)

@@ -405,18 +405,20 @@ def chapter2(
     for label, ref, _ in CH2_ROWS:
         runs = [got[json.dumps([label, seed])] for seed in seeds]
         coop = "uav_phase_error_final_deg" in runs[0]
+        cam = "uav_estimator_frames" in runs[0]  # the camera was on
+        est = lambda key, runs=runs, cam=cam: worst(runs, key) if cam else "-"  # noqa: E731
         row: dict[str, Any] = {
             "scenario": ref,
             "change": label,
             "seeds": len(runs),
-            "final |rho - rho_d| (m)": worst(runs, "uav_range_error_final_m"),
-            "final max |rho - rho_d| (m)": worst(runs, "uav_range_error_final_max_m"),
-            "settled within 2 % (s)": worst(runs, "uav_range_settled_s"),
-            "final max |eta_r| (deg)": worst(runs, "uav_eta_r_final_max_deg"),
-            "final |omega_e - omega| (m/s)": worst(runs, "uav_velocity_error_final_mps"),
-            "max after transient (m/s)": worst(runs, "uav_velocity_error_after_transient_max_mps"),
-            "Theorem 1 precision (m/s)": worst(runs, "uav_theorem1_precision_mps"),
-            "frames outside the bound": sum(r.get("uav_theorem1_violations", 0) for r in runs),
+            "final range error, mean (m)": worst(runs, "uav_range_error_final_m"),
+            "final range error, max (m)": worst(runs, "uav_range_error_final_max_m"),
+            "range settled within 2 % (s)": worst(runs, "uav_range_settled_s"),
+            "final eta_r, max (deg)": worst(runs, "uav_eta_r_final_max_deg"),
+            "final estimate error (m/s)": est("uav_velocity_error_final_mps"),
+            "estimate error after the transient, max (m/s)": est("uav_velocity_error_after_transient_max_mps"),
+            "Theorem 1 precision (m/s)": est("uav_theorem1_precision_mps"),
+            "frames outside Theorem 1": sum(r["uav_theorem1_violations"] for r in runs) if cam else "-",
             "final phase error (deg)": worst(runs, "uav_phase_error_final_deg") if coop else "-",
             "phases settled within 2 deg (s)": worst(runs, "uav_phase_settled_s") if coop else "-",
         }

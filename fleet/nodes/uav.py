@@ -37,7 +37,7 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
-from fleet.analysis import uavs as uav_record  # noqa: F401 - registers the record observer and metrics
+from fleet.analysis import uavs as ua  # its record observer and metrics register on import
 from fleet.control import uav_estimator as E
 from fleet.control import uav_guidance as G
 from fleet.control.unicycle import wrap
@@ -87,10 +87,6 @@ class UAVsSpec:
     camera_on: bool = True  # false (feedback = "truth" only): no frames, no estimator (the UAVs are told the target)
 
 
-def per_uav(values: tuple[float, ...], i: int) -> float:
-    return values[0] if len(values) == 1 else values[i]
-
-
 def _validate(u: UAVsSpec) -> None:
     def need(ok: bool, msg: str) -> None:
         if not ok:
@@ -129,7 +125,7 @@ def _check(s: Scenario) -> None:
     for name in ("speeds_mps", "desired_ranges_m", "altitudes_m"):
         if len(getattr(u, name)) not in (1, n):
             raise ScenarioError(f"uavs.{name}: one value or one per UAV ({n}), got {len(getattr(u, name))}")
-    speeds = [per_uav(u.speeds_mps, i) for i in range(n)]
+    speeds = [ua.value_of(u.speeds_mps, i) for i in range(n)]
     if not all(u.speed_min_mps <= v <= u.speed_max_mps for v in speeds):
         raise ScenarioError("uavs.speeds_mps must lie in [speed_min_mps, speed_max_mps]")
     if u.frame_period_s < s.run.tick_s:
@@ -152,7 +148,7 @@ def _check(s: Scenario) -> None:
             raise ScenarioError("uavs.law 'cooperative' (2.32) is for a static target (Section 2.5): target.speed_mps must be 0")
         if len(u.phases_deg) != n:
             raise ScenarioError(f"uavs.phases_deg: one desired phase per UAV ({n}), got {len(u.phases_deg)}")
-        ranges = tuple(per_uav(u.desired_ranges_m, i) for i in range(n))
+        ranges = tuple(ua.value_of(u.desired_ranges_m, i) for i in range(n))
         if not G.assumption1_holds(tuple(speeds), ranges):
             rates = ", ".join(f"{v / r:.4g}" for v, r in zip(speeds, ranges))
             raise ScenarioError(f"Assumption 1 needs one orbit rate V_i / rho_di for every UAV, got {rates} rad/s")
@@ -179,9 +175,9 @@ def start_poses(s: Scenario, seed: int) -> list[tuple[float, float, float]]:
 def facts(s: Scenario, seed: int, i: int) -> dict[str, object]:
     u = s.uavs
     return {
-        "speed_mps": [per_uav(u.speeds_mps, i)],
-        "desired_range_m": [per_uav(u.desired_ranges_m, i)],
-        "altitude_m": [per_uav(u.altitudes_m, i)],
+        "speed_mps": [ua.value_of(u.speeds_mps, i)],
+        "desired_range_m": [ua.value_of(u.desired_ranges_m, i)],
+        "altitude_m": [ua.value_of(u.altitudes_m, i)],
     }
 
 
@@ -226,9 +222,9 @@ class UAVNode:
         self.tick_s = s.run.tick_s
         x, y, heading = start_poses(s, seed)[index]
         self.state = U.UAVState(x, y, wrap(0.5 * math.pi - heading))
-        self.speed = per_uav(u.speeds_mps, index)
-        self.rho_d = per_uav(u.desired_ranges_m, index)
-        self.alt = per_uav(u.altitudes_m, index)
+        self.speed = ua.value_of(u.speeds_mps, index)
+        self.rho_d = ua.value_of(u.desired_ranges_m, index)
+        self.alt = ua.value_of(u.altitudes_m, index)
         self.plant = U.UAVParams(self.alt, u.turn_rate_limit_radps or math.inf)
         self.gp = G.GuidanceParams(u.gain_per_s, self.rho_d)
         self.cp = G.CooperativeParams(u.gain_per_s, u.coupling_radps)
@@ -407,19 +403,18 @@ class UAVNode:
             turn, accel = self.turn, 0.0
         else:
             turn, accel = self._guide(t, tg)
-        lim = self.u.turn_rate_limit_radps
+        u = self.u
+        lim = u.turn_rate_limit_radps
+        turn = turn if math.isfinite(turn) else 0.0
         self.turn = min(max(turn, -lim), lim) if lim > 0 else turn
         self.accel = accel if math.isfinite(accel) else 0.0
-        if not math.isfinite(self.turn):
-            self.turn = 0.0
-        u = self.u
         v1 = min(max(self.speed + self.accel * self.tick_s, u.speed_min_mps), u.speed_max_mps)
         self.state = U.step(st, self.turn, 0.5 * (self.speed + v1), self.plant, self.tick_s)  # (2.1)
         self.speed = v1
         self.radio.follow(k, self.state.x_m, self.state.y_m)
-        return self._publish(k + 1, tg)
+        return self._publish(k + 1)
 
-    def _publish(self, k1: int, tg: _Picture | None) -> list[m.Message]:
+    def _publish(self, k1: int) -> list[m.Message]:
         t1 = k1 * self.tick_s
         st = self.state
         out: list[m.Message] = [
@@ -466,7 +461,8 @@ class UAVNode:
                 self.phase_error,
                 len(self.heard),
                 fix_age,
-            )  # fmt: skip
+                self.frames_lost,
+            )
         )
         if k1 % self.stats_every == 0:
             out.append(self.radio.stats(k1))

@@ -381,7 +381,8 @@ def render(r: Recording, out_dir: str | Path, snapshot_times_s: Sequence[float] 
                 paths.append(target_estimates(rec, out / "target_estimates.png"))
         if "uav_estimate" in rec.extra:  # the Chapter 2 UAVs
             paths.append(uav_range_eta(rec, out / "uav_range_eta.png"))
-            paths.append(uav_estimates(rec, out / "uav_estimates.png"))
+            if np.isfinite(rec.extra["uav_estimate"][..., 0]).any():  # the camera was on
+                paths.append(uav_estimates(rec, out / "uav_estimates.png"))
             if rec.s.uavs.law == "cooperative" and rec.s.run.robots > 1:
                 paths.append(uav_phases(rec, out / "uav_phases.png"))
     return paths

@@ -62,3 +62,4 @@ class UAVTelemetry:
     phase_error: float  # sum over the heard neighbours of (theta_i - theta_j - theta_dij) (2.32)
     neighbours: int
     fix_age_s: float  # age of the newest camera fix used (-1 before the first)
+    frames_lost: int  # frames without the target (out of the image, or no ground under the ray)

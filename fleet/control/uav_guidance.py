@@ -43,7 +43,9 @@ identically) or 0.05 rad/s (5 m/s on 100 m). Simulated with k1 = 1, k2 = 0.2 fro
 starts, 0.5 rad/s brings all phase errors below 1 deg in 80-100 s (the range loop
 ``s^2 + k1 s + 0.25`` is critically damped), while at 0.05 rad/s they are still 15-70 deg
 off after 1500 s: the coordination acts through ``eta ~ -(k2/k1) sin e`` and hence
-through the slow range pole. **V_g = (50, 50, 60) m/s, rho_d = (100, 100, 120) m.**
+through the slow range pole. **V_g = (50, 50, 60) m/s, rho_d = (100, 100, 120) m** here
+(the unit tests); the scenario ``ch2-cooperative-3`` flies the same angles at a tenth of
+the scale, 5 m/s on 10 m, a 14 deg bank where 50 m/s on 100 m needs 69 deg.
 Desired phases ``theta_d21 = -theta_d12 = 45 deg``, ``theta_d32 = -theta_d23 = 90 deg``
 (Assumption 2 restores the signs), ``k1 = 1`` /s, ``k2 = 0.2`` rad/s.
 """

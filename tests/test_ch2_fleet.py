@@ -75,6 +75,17 @@ def test_the_collector_records_the_uavs_topics_and_refuses_impostors():
     assert rec.extra["uav_estimate"][3, 2].tolist() == [0.2, 3.0, 4.0, 1.0, 2.0, 0.5]
 
 
+def test_the_viewer_layout_has_the_uavs_plots():
+    from fleet.recording import uavs as views  # registers the UAVs' views and tabs
+    from fleet.recording.style import _KIND_TABS
+
+    tabs = dict(_KIND_TABS)["UAVs"]
+    coop = [ents[0] for _, ents in tabs(sc.load("ch2-cooperative-3"))]
+    assert coop[0] == "fleet/phase_difference_deg" and "per_uav/range_m" in coop
+    assert "fleet/phase_difference_deg" not in [e[0] for _, e in tabs(sc.load("ch2-static"))]
+    assert tabs(sc.load("ch4-flock-30")) == [] and views.KIND == uav.KIND
+
+
 def test_uavs_start_at_the_stated_range_with_their_heading():
     s = sc.load("ch2-cooperative-3")
     poses = np.array(uav.start_poses(s, 4))

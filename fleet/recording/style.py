@@ -3,12 +3,23 @@
 from __future__ import annotations
 
 import colorsys
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from fleet import nodes
 from fleet.scenario import Scenario
+
+Tabs = Callable[[Scenario], list[tuple[str, list[str]]]]
+_KIND_TABS: list[tuple[str, Tabs]] = []
+
+
+def register_tabs(group: str, tabs: Tabs) -> None:
+    """Add a kind's time-series plots to the layout: ``tabs(s)`` returns ``(title, entity
+    paths)`` of each plot (none for a run it has nothing to show of), shown as the tab group
+    ``group`` beside the per-robot, fleet and network ones."""
+    _KIND_TABS.append((group, tabs))
 
 
 def palette(n: int) -> np.ndarray:
@@ -48,7 +59,9 @@ def blueprint(s: Scenario) -> Any:
     def ts(name: str, *contents: str) -> Any:
         return rrb.TimeSeriesView(name=name, origin="/", contents=list(contents))
 
+    own = [rrb.Tabs(*(ts(title, *ents) for title, ents in got), name=group) for group, fn in _KIND_TABS if (got := fn(s))]
     plots = rrb.Vertical(
+        *own,
         rrb.Tabs(
             ts("Tracking error ||q - q_s|| [m]", "per_robot/tracking_error_m"),
             ts("Speed v and command v_c [m/s]", "per_robot/v_mps"),

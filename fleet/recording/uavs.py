@@ -26,7 +26,7 @@ import numpy as np
 from fleet.analysis import uavs as ua
 from fleet.control import uav_estimator as E
 from fleet.control.unicycle import wrap_array
-from fleet.recording.style import palette, triangles
+from fleet.recording.style import palette, register_tabs, triangles
 from fleet.recording.views import register_view
 from fleet.scenario import Scenario
 from fleet.wire import messages as m
@@ -132,4 +132,21 @@ def _factory(rr: Any, rec: Any, s: Scenario) -> UAVViews | None:
     return UAVViews(rr, rec, s) if s.run.vehicle == KIND else None
 
 
+def _tabs(s: Scenario) -> list[tuple[str, list[str]]]:
+    if s.run.vehicle != KIND:
+        return []
+    tabs = [
+        ("Range rho, rho_d [m]", ["per_uav/range_m"]),
+        ("eta_r [deg]", ["per_uav/eta_r_deg"]),
+        ("Ground speed V_g [m/s]", ["per_uav/speed_mps"]),
+        ("Target speed: estimates and truth [m/s]", ["per_uav/target_speed_mps"]),
+        ("Target heading: estimates and truth [deg]", ["per_uav/target_heading_deg"]),
+        ("|omega_e - omega| and Theorem 1 [m/s]", ["per_uav/velocity_error_mps"]),
+    ]
+    if s.uavs.law == "cooperative" and s.run.robots > 1:
+        tabs.insert(0, ("Phase differences [deg]", ["fleet/phase_difference_deg"]))
+    return tabs
+
+
 register_view(_factory)
+register_tabs("UAVs", _tabs)

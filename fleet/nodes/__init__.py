@@ -125,6 +125,31 @@ def vehicle_count(name: str) -> Callable[[Scenario], int]:
     return lambda s: s.run.robots if s.run.vehicle == name else 0
 
 
+def register_vehicle(
+    name: str,
+    node: Callable[[Scenario, int, int], Node],
+    node_id0: int,
+    order: int,
+    start: Callable[[Scenario, int], list[tuple[float, float, float]]],
+    facts: Callable[[Scenario, int, int], dict[str, object]],
+) -> None:
+    """Register a plug-in vehicle kind: ``node(s, index, seed)`` builds vehicle ``index``; it
+    runs as many instances as ``run.robots`` when ``run.vehicle`` names it."""
+    register(
+        Kind(
+            name,
+            build=lambda s, seed, index, ctx: node(s, index, seed),
+            count=vehicle_count(name),
+            node_id0=node_id0,
+            order=order,
+            many=True,
+            vehicle=True,
+            start=start,
+            facts=facts,
+        )
+    )
+
+
 def vehicle(s: Scenario) -> Kind:
     """The kind of the scenario's vehicles (``run.vehicle``)."""
     return kind(s.run.vehicle)

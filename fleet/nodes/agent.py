@@ -34,7 +34,7 @@ from fleet.analysis import metrics
 from fleet.analysis.record import Record, register_observer
 from fleet.control import l1_state as l1s
 from fleet.control import olfati
-from fleet.nodes import MAX_INDEX, Kind, register, vehicle_count
+from fleet.nodes import MAX_INDEX, register_vehicle
 from fleet.scenario import Scenario, ScenarioError, register_section
 from fleet.sim import consensus, streams
 from fleet.sim import double_integrator as di
@@ -544,16 +544,4 @@ def estimate_metrics(rec: Record) -> dict[str, float | int]:
 
 metrics.register_metrics(estimate_metrics)
 
-register(
-    Kind(
-        KIND,
-        build=lambda s, seed, index, ctx: AgentNode(s, index, seed),
-        count=vehicle_count(KIND),
-        node_id0=NODE_ID0,
-        order=ORDER,
-        many=True,
-        vehicle=True,
-        start=start_poses,
-        facts=facts,
-    )
-)
+register_vehicle(KIND, AgentNode, NODE_ID0, ORDER, start_poses, facts)

@@ -41,7 +41,7 @@ from fleet.analysis import uavs as ua  # its record observer and metrics registe
 from fleet.control import uav_estimator as E
 from fleet.control import uav_guidance as G
 from fleet.control.unicycle import wrap
-from fleet.nodes import MAX_INDEX, Kind, register, vehicle_count
+from fleet.nodes import MAX_INDEX, register_vehicle
 from fleet.scenario import Scenario, ScenarioError, register_section
 from fleet.sim import streams
 from fleet.sim import uav as U
@@ -472,16 +472,4 @@ class UAVNode:
         return [self.radio.stats(-1)]
 
 
-register(
-    Kind(
-        KIND,
-        build=lambda s, seed, index, ctx: UAVNode(s, index, seed),
-        count=vehicle_count(KIND),
-        node_id0=NODE_ID0,
-        order=ORDER,
-        many=True,
-        vehicle=True,
-        start=start_poses,
-        facts=facts,
-    )
-)
+register_vehicle(KIND, UAVNode, NODE_ID0, ORDER, start_poses, facts)

@@ -8,6 +8,7 @@ import sys
 import time
 from collections.abc import Iterable
 from pathlib import Path
+from typing import Any
 
 from fleet import scenario as sc
 from fleet.runtime import auth, inproc
@@ -47,11 +48,20 @@ def client_of(run_dir: Path, user: str = auth.TOOL, endpoint: str | None = None)
     return tr.client_config([endpoint or info["endpoint"]], cred, ca)
 
 
+def inproc_record(robots: int, duration_s: float, inject: dict[int, list[m.Message]] | None = None, **radio: float) -> Any:
+    """The record of the in-process run of ch4-flock-30 with these changes."""
+    s = sc.load("ch4-flock-30").replace(run={"robots": robots, "duration_s": duration_s}, **({"radio": radio} if radio else {}))
+    return inproc.run(s, s.run.seed, inject=inject)[0]
+
+
 def inproc_sha(robots: int, duration_s: float, inject: dict[int, list[m.Message]] | None = None, **radio: float) -> str:
     """``trajectory_sha256`` of the in-process run of ch4-flock-30 with these changes."""
-    s = sc.load("ch4-flock-30").replace(run={"robots": robots, "duration_s": duration_s}, **({"radio": radio} if radio else {}))
-    rec, _ = inproc.run(s, s.run.seed, inject=inject)
-    return rec.sha256()
+    return inproc_record(robots, duration_s, inject, **radio).sha256()
+
+
+def samples(rec: Any, every_s: float) -> list:
+    """A record's true ``(x, y, theta)`` every ``every_s`` (as :func:`fleet.runtime.inproc.run_metrics` samples them)."""
+    return rec.truth[:: max(1, round(every_s / rec.s.run.tick_s)), :, :3].tolist()
 
 
 class LauncherProcess:

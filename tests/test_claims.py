@@ -9,6 +9,7 @@ seeds here; the same criteria over seeds 0-4 are the README's table
 from functools import cache
 
 import numpy as np
+import pins
 import pytest
 from acceptance import assert_flocks_safely
 
@@ -28,25 +29,11 @@ JOBS = (  # the costliest first, so that the workers finish together
     + [("testbed", None, k) for k in SEEDS]
     + [("ch4-flock-30", THESIS_L1, 0)]
 )
-# trajectory_sha256 of every built-in robot scenario (in-process, lockstep), pinned before the
-# code was reorganised into layers: a refactoring must leave every one unchanged. The
-# heterogeneous fleet's is of its first 20 s (pinned from the code that kept the full run's).
-PINNED = {
-    ("ch4-flock-30", 0): "25ccfcc08e03040f7952384529890eed905a0acec9080c4f8a33bfc1681296a8",
-    ("ch4-flock-30", 1): "5fcdc69a4f84c204e71729ca2ff4a1e9ad94996de290271ca5c0d45163800e5a",
-    ("ch4-hetero-30", 0): "1b288920ca4c1e9cc8780f15c93a720063572a23ddb9f4e6671439b4ea77be8b",
-    ("ch4-ideal-30", 0): "96b2281ee7334e23bc80468d7031580f253e6c84ecd71f62758ec021b8e50d94",
-    ("ch4-naive-30", 0): "af408de9c9329a47e3c36b24673aee3b33ffb88b7b7bd162daf2461fdb5457d2",
-    ("ch4-naive-30", 1): "3b1ac7abf31e176ac60e23b3d9a810096874cfd36010165159a4aa008342757f",
-    ("ch4-turn-20", 0): "567649f45c4f05098e72b3120f08211026c71eab0cfcdb335fe4edb619650cbf",
-    ("testbed", 0): "2b1ac5c7a81b5f7ef33afda2feb775385fd193753f862c0d02bbcd35588bbed7",
-    ("testbed", 1): "ce953b91aa9ea6a26555878bcc45f733386b4babe35d9ca9f46a98eada6cb93d",
-}
 
 
 @cache
 def _all() -> dict:
-    results = inproc.sweep(JOBS)
+    results = inproc.sweep(JOBS, sample_every_s=pins.EVERY_S)
     return {(name, seed, over is THESIS_L1): r for (name, over, seed), r in zip(JOBS, results)}
 
 
@@ -123,12 +110,15 @@ def test_testbed_with_cameras_is_collision_free_and_within_d_e(seed):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name, seed", sorted(PINNED))
-def test_trajectories_are_pinned(name, seed):
-    """Behaviour is unchanged: every built-in scenario's trajectory, bit for bit."""
+@pytest.mark.parametrize("key", [k for k in pins.JOBS if k.count("/") == 1])
+def test_trajectories_are_pinned(key):
+    """Behaviour is unchanged: every built-in robot scenario's trajectory, every 10 s, within
+    1e-6 (tests/pins.py says why not bit for bit)."""
     robots = [n for n in scenario.builtin_names() if scenario.load(n).run.vehicle == "robot"]
-    assert sorted({n for n, _ in PINNED}) == robots  # the Chapter 3 agents: tests/test_ch3_fleet.py
-    assert _run(name, seed)[1]["trajectory_sha256"] == PINNED[(name, seed)]
+    assert sorted({k.split("/")[0] for k in pins.JOBS}) == robots  # the Chapter 3 agents: tests/test_ch3_fleet.py
+    name, seed = key.split("/")
+    assert pins.JOBS[key] == (name, HETERO_SHORT if name == "ch4-hetero-30" else None, int(seed))
+    assert pins.differences(key, _run(name, int(seed))[1]["truth_samples"]) == []
 
 
 def test_sweep_equals_sequential_runs():

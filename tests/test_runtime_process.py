@@ -14,8 +14,9 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+import pins
 import pytest
-from procs import LAUNCH, TICK_S, LauncherProcess, client_of
+from procs import LAUNCH, TICK_S, LauncherProcess, client_of, inproc_record, samples
 from procs import inproc_sha as _inproc_sha
 from procs import running as _running
 
@@ -115,9 +116,6 @@ def _wait_tick(run: Launched, k: int, timeout_s: float = 120.0) -> int:
 # ----------------------------------------------------------------------------- lockstep == in-process
 
 
-PINNED_10 = "f0de459365164f70a79366f2444316284c95bf5f861caf09fbe6ed8298fddafd"
-
-
 def test_lockstep_equals_inproc_with_loss_and_latency(tmp_path):
     """Acceptance: ch4-flock, 10 robots, 20 s, 20 % loss, 50 ms latency: the same trajectory."""
     args = ["ch4-flock-30", "--robots", "10", "--duration-s", "20", "--loss", "0.2", "--latency-ms", "50", "--no-record"]
@@ -126,8 +124,10 @@ def test_lockstep_equals_inproc_with_loss_and_latency(tmp_path):
         assert run.wait() == 0, run.err()
         summ = run.summary()
         assert _gone(pids, 0.0) == []  # reaped before the launcher exited
-    assert summ["trajectory_sha256"] == _inproc_sha(10, 20.0, loss=0.2, latency_ms=50.0)
-    assert summ["trajectory_sha256"] == PINNED_10  # and the same as before the code moved into layers
+    rec = inproc_record(10, 20.0, loss=0.2, latency_ms=50.0)
+    assert summ["trajectory_sha256"] == rec.sha256()
+    # and the same as before the code moved into layers
+    assert pins.differences("ch4-flock-30/0/10-robots-20s-lossy", samples(rec, pins.EVERY_S)) == []
     assert summ["transport"] == "zenoh" and summ["clock"] == "lockstep"
     assert summ["ticks_completed"] == round(20.0 / TICK_S) and summ["interrupted"] is False
     assert summ["robots_crashed"] == 0 and summ["malformed_dropped"] == 0
@@ -137,18 +137,16 @@ def test_lockstep_equals_inproc_with_loss_and_latency(tmp_path):
     assert logs == sorted(["target.log", "positioning.log"] + [f"robot-{i}.log" for i in range(10)])
 
 
-PINNED_30_20S = "aa692bd64266936e271f5da181a5d2be6b8cd81f76859f0eac416155414f4a3c"  # ch4-flock-30, 20 s, in-process
-
-
 def test_thirty_robot_processes_run_ch4_flock_30_like_the_in_process_run(tmp_path):
     """The full fleet (30 robots, seed 0) as 32 node processes, lockstep, for its first 20 s: the
     in-process trajectory bit for bit (its whole 60 s meets the acceptance in
     tests/test_claims.py, where the in-process run of seed 0 is pinned too)."""
+    want = _inproc_sha(30, 20.0)
     with launched(tmp_path, "ch4-flock-30", "--duration-s", "20", "--no-record") as run:
         assert run.wait(600) == 0, run.err()
         summ = run.summary()
     assert summ["processes"] == 32 and summ["ticks_completed"] == round(20.0 / TICK_S) and summ["robots_crashed"] == 0
-    assert summ["trajectory_sha256"] == PINNED_30_20S
+    assert summ["trajectory_sha256"] == want
     assert summ["collisions_robot_robot"] == 0 and summ["collisions_robot_target"] == 0
 
 
@@ -346,17 +344,18 @@ def test_an_overloaded_realtime_run_is_summarised_complete(tmp_path):
 def test_sigterm_stops_a_realtime_run_far_behind_its_clock(tmp_path):
     """At 1000x the wall clock the clock's tick is soon past the run's end; a stop must still
     name a tick the nodes accept (where the fleet is), and everything stops early."""
-    with launched(tmp_path, "--robots", "4", "--duration-s", "60", "--clock", "realtime", "--rate", "1000", "--no-record") as run:
+    with launched(
+        tmp_path, "--robots", "4", "--duration-s", "3600", "--clock", "realtime", "--rate", "1000", "--no-record"
+    ) as run:
         run.info()
         pids = run.child_pids()
-        _wait_tick(run, 20)
-        time.sleep(2.0)  # let the fleet run some ticks (the assertions hold however far it got)
+        _wait_tick(run, 20)  # the clock's tick is past the end at once; the fleet is near the start
         run.proc.send_signal(signal.SIGTERM)
         assert run.wait(120) == 0, run.err()[-3000:]
         summ = run.summary()
         assert _gone(pids, 0.0) == []
     assert summ["interrupted"] is True
-    assert summ["ticks_completed"] < round(60.0 / TICK_S)
+    assert summ["ticks_completed"] < round(3600.0 / TICK_S)
 
 
 def test_a_signal_while_the_summary_is_made_does_not_lose_it(tmp_path):

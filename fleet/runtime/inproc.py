@@ -8,6 +8,7 @@ receiving side inside each robot node, so both transports share them.
 
 from __future__ import annotations
 
+import functools
 import multiprocessing
 import os
 import time
@@ -75,11 +76,13 @@ def run(
     return rec, time.perf_counter() - t0
 
 
-def run_metrics(ref: str, over: dict | None, seed: int) -> dict:
+def run_metrics(ref: str, over: dict | None, seed: int, sample_every_s: float = 0.0) -> dict:
     """Run one scenario (name or path, plus overrides) and return its metrics.
 
     Also returns the final true poses and target state under ``final_truth`` and
-    ``final_target`` (lists), enough for checks on the end state.
+    ``final_target`` (lists), enough for checks on the end state, and, if
+    ``sample_every_s`` > 0, the true ``(x, y, theta)`` of every vehicle at every multiple of
+    it under ``truth_samples`` (a coarse trajectory, to compare runs within a tolerance).
     """
     s = scenario.load(ref)
     s = s.replace(**over) if over else s
@@ -88,17 +91,21 @@ def run_metrics(ref: str, over: dict | None, seed: int) -> dict:
     out["wall_s"] = wall
     out["final_truth"] = rec.truth[-1].tolist()
     out["final_target"] = rec.target[-1].tolist()
+    if sample_every_s > 0:
+        out["truth_samples"] = rec.truth[:: max(1, round(sample_every_s / s.run.tick_s)), :, :3].tolist()
     return out
 
 
-def sweep(jobs: list[tuple[str, dict | None, int]], workers: int | None = None) -> list[dict]:
-    """Run independent ``(scenario, overrides, seed)`` jobs on all cores (spawned workers).
+def sweep(jobs: list[tuple[str, dict | None, int]], workers: int | None = None, sample_every_s: float = 0.0) -> list[dict]:
+    """Run independent ``(scenario, overrides, seed)`` jobs on all cores (spawned workers)
+    with :func:`run_metrics`.
 
     Results come back in job order and are identical to running them one by one.
     """
     workers = workers or os.cpu_count() or 1
+    one = functools.partial(run_metrics, sample_every_s=sample_every_s)
     if workers == 1 or len(jobs) == 1:
-        return [run_metrics(*job) for job in jobs]
+        return [one(*job) for job in jobs]
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
-        return list(pool.map(run_metrics, *zip(*jobs)))
+        return list(pool.map(one, *zip(*jobs)))

@@ -140,6 +140,9 @@ def test_kill_leaves_nan_rows_and_restart_starts_from_the_true_pose():
     assert np.hypot(*(rec.est[k_restart + 1, 3, :2] - (x, y))) < 0.02
     others = [i for i in range(8) if i != 3]
     assert np.isfinite(rec.truth[:, others]).all()
+    # a fresh process: its radio counters start again (it sent only after its restart)
+    every = round(s.radio.period_s / TICK_S)
+    assert rec.stats[3].sent == sum(1 for k in range(k_restart, s.ticks) if (k + 1) % every == 0)
 
 
 def test_freeze_stops_a_robot_for_its_window_then_it_carries_on():
@@ -254,7 +257,10 @@ PROCESS_FAULTS = (
 @pytest.mark.slow
 def test_lockstep_fault_runs_equal_the_in_process_run(tmp_path):
     """Acceptance: one process per node, every kind of fault on a schedule: the same trajectory
-    as in process, run after run; the faults in the summary and on the progress line."""
+    as in process, run after run; the faults in the summary and on the progress line. The
+    kill is a SIGKILL, the restart a fresh process that joins the barrier at its tick, the
+    freeze a SIGSTOP: the clock drops the frozen robot after run.hang_timeout_s and takes it
+    back when the freeze ends (SIGCONT)."""
     import json
     import subprocess
 
@@ -262,7 +268,7 @@ def test_lockstep_fault_runs_equal_the_in_process_run(tmp_path):
 
     s = with_faults(BASE.replace(run={"robots": 6, "duration_s": 5.0}), *PROCESS_FAULTS)
     want = inproc.run(s, 0)[0].sha256()
-    args = ["ch4-flock-30", "--robots", "6", "--duration-s", "5", "--no-record"]
+    args = ["ch4-flock-30", "--robots", "6", "--duration-s", "5", "--no-record", "--hang-timeout-s", "1"]
     args += [x for spec in PROCESS_FAULTS for x in ("--fault", spec)]
     shas = []
     for n in range(2):
@@ -278,10 +284,15 @@ def test_lockstep_fault_runs_equal_the_in_process_run(tmp_path):
         summ = json.loads(out.read_text())
         shas.append(summ["trajectory_sha256"])
         assert len(summ["faults"]) == len(PROCESS_FAULTS) and summ["robots_crashed"] == 0
+        assert summ["processes_restarted"] == 1 and summ["dropped_as_hung"] == 1
         log = (tmp_path / f"err{n}").read_text()
         assert "fault begins: kill:robot-2@1s" in log and "fault ends: partition:0-2|3-5@1.5s-3s" in log
-        pids = json.loads((tmp_path / f"run{n}" / "run.json").read_text())["children"].values()
-        assert still_running(pids, 10.0) == []
+        children = json.loads((tmp_path / f"run{n}" / "run.json").read_text())["children"]
+        assert "robot/2 died (killed by the fault schedule at tick 20, exit code -9)" in log
+        assert f"robot/2 restarted for tick 50: a fresh process (pid {children['robot/2']})" in log
+        assert "robot/4 frozen at tick 20 (SIGSTOP" in log and "robot/4 resumed at tick 30 (SIGCONT)" in log
+        assert "robot/4 sent no Done for tick 20 within 1 s (it is frozen by the fault schedule)" in log
+        assert still_running(children.values(), 10.0) == []
     assert shas == [want, want]
 
 
@@ -308,6 +319,53 @@ def test_a_kill_for_good_kills_the_process_and_the_run_is_the_in_process_one(tmp
     assert summ["trajectory_sha256"] == want
     assert summ["robots_crashed"] == 1 and summ["crashed_nodes"] == "robot/1"
     assert "killed by the fault schedule at tick 20" in (tmp_path / "err").read_text()
+
+
+@pytest.mark.slow
+def test_a_hung_process_is_dropped_and_taken_back_when_it_reports_again(tmp_path):
+    """A robot process stopped from outside (SIGSTOP, no fault scheduled) misses
+    run.hang_timeout_s: the lockstep clock goes on without it, says so, and takes it back
+    when it reports again (SIGCONT) and has caught up; the run completes with every robot."""
+    import json
+    import os
+    import signal
+    import subprocess
+    import time
+
+    from procs import LAUNCH, still_running
+
+    out, err_path = tmp_path / "s.json", tmp_path / "err"
+    args = ["ch4-flock-30", "--robots", "3", "--duration-s", "600", "--no-record", "--hang-timeout-s", "1"]
+    with open(err_path, "w") as err:
+        proc = subprocess.Popen([*LAUNCH, *args, "--out", str(tmp_path / "run"), "--summary-json", str(out)], stderr=err)
+    try:
+        deadline = time.monotonic() + 120
+        while "RTF" not in err_path.read_text() or not (tmp_path / "run" / "run.json").exists():
+            assert time.monotonic() < deadline and proc.poll() is None, err_path.read_text()
+            time.sleep(0.1)
+        pid = json.loads((tmp_path / "run" / "run.json").read_text())["children"]["robot/1"]
+        os.kill(pid, signal.SIGSTOP)
+        while "robot/1 sent no Done" not in err_path.read_text():
+            assert time.monotonic() < deadline and proc.poll() is None, err_path.read_text()
+            time.sleep(0.1)
+        time.sleep(1.0)  # the others go on meanwhile
+        os.kill(pid, signal.SIGCONT)
+        while "robot/1 caught up: back in the barrier" not in err_path.read_text():
+            assert time.monotonic() < deadline and proc.poll() is None, err_path.read_text()
+            time.sleep(0.1)
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=120) == 0, err_path.read_text()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    summ = json.loads(out.read_text())
+    log = err_path.read_text()
+    assert "(a hung process?): the clock goes on without it until it reports again" in log
+    assert "robot/1 reported tick" in log and "back in the barrier once it has caught up" in log
+    assert summ["dropped_as_hung"] == 1 and summ["robots_crashed"] == 0
+    pids = json.loads((tmp_path / "run" / "run.json").read_text())["children"].values()
+    assert still_running(pids, 10.0) == []
 
 
 # ----------------------------------------------------------------------------- the envelope

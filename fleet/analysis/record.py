@@ -124,8 +124,14 @@ class Record:
         duration shortened to match; every array, fix ages included, cut alike."""
         if ticks >= self.s.ticks:
             return self
-        # not validated again: a run stopped before tick 1 lasted 0 s
-        s = dataclasses.replace(self.s, run=dataclasses.replace(self.s.run, duration_s=ticks * self.s.run.tick_s))
+        # not validated again: a run stopped before tick 1 lasted 0 s; the faults it did not
+        # reach are gone (a schedule past the run's end is refused)
+        end_s = ticks * self.s.run.tick_s
+        s = dataclasses.replace(
+            self.s,
+            run=dataclasses.replace(self.s.run, duration_s=end_s),
+            faults=tuple(f for f in self.s.faults if round(f.start_s / self.s.run.tick_s) < ticks),
+        )
         n = ticks + 1
         cut = lambda a: None if a is None else a[:n].copy()  # noqa: E731
         return Record(

@@ -55,6 +55,11 @@ def add_run_args(p: argparse.ArgumentParser) -> None:
         "restart:robot-3@15s, freeze:robot-5@12s-14s, partition:0-9|10-29@30s-40s, link:3-7@10s-20s, "
         "camera-off:2@20s-25s, positioning-off@20s-25s",
     )
+    p.add_argument(
+        "--hang-timeout-s",
+        type=float,
+        help="lockstep: a node silent this long after a tick is dropped as hung (run.hang_timeout_s, default 10)",
+    )
     r = p.add_argument_group("recording")
     r.add_argument("--no-record", action="store_true", help="do not record to Rerun")
     r.add_argument("--viewer", action="store_true", help="spawn the Rerun viewer live")
@@ -107,6 +112,8 @@ def resolve_scenario(args: argparse.Namespace) -> sc.Scenario:
         run["seed"] = args.seed
     if args.duration_s is not None:
         run["duration_s"] = args.duration_s
+    if getattr(args, "hang_timeout_s", None) is not None:
+        run["hang_timeout_s"] = args.hang_timeout_s
     radio = {k: getattr(args, k) for k in IMPAIRMENTS if getattr(args, k) is not None}
     over: dict[str, Any] = {k: v for k, v in (("run", run), ("radio", radio)) if v}
     specs = getattr(args, "fault", None) or []

@@ -91,6 +91,7 @@ class Kind:
     vehicle: bool = False
     in_barrier: bool = True
     exit_timeout_s: float = 5.0
+    process_faults: bool = False
     initial: Callable[[Scenario], list[Any]] | None = None
     outlines: Callable[[Scenario], dict[str, list[list[tuple[float, float]]]]] | None = None
     tools: tuple[Tool, ...] = ()

@@ -185,6 +185,7 @@ class RobotNode:
                 self.faults = self.faults.plus(*live)
         if self.faults.restarts(self.id, k):
             self._restart(k)
+            inbox = []  # a fresh process: it has heard nothing yet
         down = self.faults.robot_down(self.id, k)
         if down is not None:  # killed or frozen: no tick runs, nothing is heard or sent
             if down == "killed":
@@ -300,13 +301,14 @@ class RobotNode:
 
     def _restart(self, k: int) -> None:
         """A fresh process at tick ``k`` (``restart`` fault): estimate and simulator start at
-        the robot's true pose, at rest; its radio counters (the emulated hardware's) go on."""
-        tr = self.truth
-        rx, kept = self.rx, self.faults  # the radio hardware and the schedule stay
-        self.__init__(self.s, self.id, self.seed, (tr.x, tr.y, tr.theta))  # type: ignore[misc]
-        self.rx, self.faults = rx, kept
-        rx.reboot()
-        self.est = estimation.init(k * self.s.run.tick_s, tr.x, tr.y, tr.theta, self.est_p)
+        the robot's true pose (which a restarted process is told: wrapped, at rest), its radio
+        from nothing (counters included, as in a new process); the schedule stays."""
+        tr, kept = self.truth, self.faults
+        pose = (tr.x, tr.y, wrap(tr.theta))
+        self.__init__(self.s, self.id, self.seed, pose)  # type: ignore[misc]
+        self.faults = kept
+        self.rx = Receiver(self.s.radio, self.s.run.tick_s, self.id, self.seed, pose[0], pose[1], boot_tick=k)
+        self.est = estimation.init(k * self.s.run.tick_s, *pose, self.est_p)
 
     def finish(self) -> list[m.Message]:
         return [self.stats(-1)]
@@ -341,7 +343,7 @@ ORDER = 2  # robots tick after the target and the positioning service
 register(
     Kind(
         "robot",
-        build=lambda s, seed, index, ctx: RobotNode(s, index, seed),
+        build=lambda s, seed, index, ctx: RobotNode(s, index, seed, ctx.config.get("pose") if ctx else None),
         count=vehicle_count("robot"),
         node_id0=NODE_ID0,
         order=ORDER,
@@ -349,6 +351,7 @@ register(
         vehicle=True,
         start=initial_poses,
         facts=plant_facts,
+        process_faults=True,
         tools=(
             Tool(
                 "fault",

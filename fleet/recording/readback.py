@@ -40,6 +40,7 @@ from fleet import scenario as sc
 from fleet.analysis import summary as report
 from fleet.analysis.record import Record
 from fleet.recording import tools
+from fleet.scenario import faults
 from fleet.wire import messages as m
 from fleet.wire import runtime as _runtime  # noqa: F401  (registers the runtime's message types)
 
@@ -298,7 +299,14 @@ def _decode(path: Path, chunks: list[Any], repaired: bool) -> Recording:
         key=lambda x: (getattr(x, "tick", 0) if getattr(x, "tick", 0) >= 0 else math.inf, x.TYPE, getattr(x, "robot_id", -1))
     )
     rec.observe(msgs)
-    full = ~np.isnan(rec.truth).any(axis=(1, 2))
+    # a tick is complete when every robot's truth is in, but those the fault schedule had
+    # killed or frozen in the tick before (they published none)
+    have = ~np.isnan(rec.truth).any(axis=2)
+    sched = faults.schedule(s)
+    for f in sched.faults:
+        if f.kind in ("kill", "freeze") and 0 <= f.robot < N:
+            have[f.start + 1 : f.end + 1, f.robot] = True
+    full = have.all(axis=1)
     last = int(np.flatnonzero(full).max()) if full.any() else 0
     # rows after a gap do not count: the last tick up to which every tick is complete
     gaps = np.flatnonzero(~full)

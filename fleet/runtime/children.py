@@ -3,6 +3,7 @@ stopping them, and what the launcher and the connecting side of a split run shar
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import signal
@@ -53,6 +54,15 @@ class Child:
     remote: bool = False  # run by a connecting side on another host (no process here: popen is None)
     vehicle: bool = False  # one of the fleet's vehicles (a robot; index = robot id)
 
+    present: bool = False  # its liveliness token is up
+    frozen: bool = False  # stopped by the fault schedule (SIGSTOP) until its freeze ends
+    hung: bool = False  # dropped from the lockstep barrier for missing run.hang_timeout_s
+    catching_up: bool = False  # hung, reporting again, not yet at the tick in flight
+    restarts: int = 0  # fresh processes started by the fault schedule
+    killed_at: int = 0  # the tick the fault schedule killed it at
+    hung_drops: int = 0  # times the lockstep clock went on without it (run.hang_timeout_s)
+    process_faults: bool = False  # kill, restart and freeze act on its process (its kind says)
+
     in_barrier: bool = True  # the lockstep clock waits for it (its kind says)
     exit_timeout_s: float = EXIT_TIMEOUT_S  # how long it may take to exit at the end (its kind says)
 
@@ -95,16 +105,17 @@ class Forked:
         self.send_signal(signal.SIGKILL)
 
 
-def spawn(child: Child, run_dir: Path, s: Any, method: str) -> None:
+def spawn(child: Child, run_dir: Path, s: Any, method: str, restart: dict | None = None) -> None:
     """Start a node process in its own process group, logging to its file.
 
     ``fork`` (default): fork the launcher, which has every module imported and the scenario
     validated, *before* it opens any Zenoh session (a fork after ``zenoh.open`` hangs);
     the child then builds its node and connects. ``exec``: a fresh interpreter
     (``python -m fleet.runtime.host``) that imports and validates everything itself, ~2 s of
-    CPU per process on this machine.
+    CPU per process on this machine. ``restart`` (a process started in the middle of the run,
+    :func:`fleet.runtime.host.host_main`): always ``exec``, since the launcher's Zenoh session is open.
     """
-    if method == "exec":
+    if method == "exec" or restart is not None:
         cmd = [
             sys.executable,
             "-m",
@@ -117,7 +128,7 @@ def spawn(child: Child, run_dir: Path, s: Any, method: str) -> None:
             str(child.index),
             "--parent-pid",
             str(os.getpid()),
-        ]
+        ] + (["--restart", json.dumps(restart)] if restart is not None else [])
         with open(child.log_path, "ab") as logf:
             child.popen = subprocess.Popen(
                 cmd, stdin=subprocess.DEVNULL, stdout=logf, stderr=subprocess.STDOUT, process_group=0, close_fds=True

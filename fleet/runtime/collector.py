@@ -77,6 +77,11 @@ class Collector:
 
     # -------------------------------------------------------------- the end
 
+    def pose_of(self, robot: int) -> tuple[float, float, float]:
+        """Robot ``robot``'s newest true pose collected ``(x, y, theta)`` (its start, if none)."""
+        k = self.truth_tick.get(robot, 0)
+        return tuple(float(v) for v in self.rec.truth[k, robot, :3])  # type: ignore[return-value]
+
     def complete_collection(self, bus: Bus) -> bool:
         """Every message the finished nodes' totals promise on a collected topic is here."""
 
@@ -195,6 +200,8 @@ class Collector:
             "processes": len(sup.children),
             "robots_crashed": sum(1 for c in crashed if c.vehicle),
             "crashed_nodes": ",".join(c.name for c in crashed),
+            "processes_restarted": sum(c.restarts for c in sup.children),
+            "dropped_as_hung": sum(c.hung_drops for c in sup.children),
             "malformed_dropped": sum(r.malformed for r in reps.values())
             + (bus.malformed if bus is not None else 0)
             + self.refused,

@@ -9,6 +9,7 @@ what it answers, keeps the status line up to date and records the run's course i
 from __future__ import annotations
 
 import math
+import signal
 import time
 from collections.abc import Callable
 from typing import Any
@@ -30,6 +31,9 @@ STOP_CUT_S = 2.0  # lockstep, after a signal: how long the final tick may take b
 EPOCH_LEAD_S = 0.2
 EPOCH_LEAD_S_PER_NODE = 0.005
 TICK_EPS_S = 1e-9  # realtime: slack when a control message's sim time is compared with a tick's (float sums)
+RESPAWN_WAIT_S = 5.0  # a restart: how long to wait for the old process's token and newest truth to be seen
+RESTART_READY_S = 60.0  # lockstep: how long a restarted process may take to be up before its tick goes out
+RESTART_LEAD_S = 3.0  # realtime: a restart after a kill starts its process this long (wall) before its tick
 
 
 class ClockDriver:
@@ -46,16 +50,28 @@ class ClockDriver:
         progress: Progress,
         out: Outcome,
         truth_tick: dict[int, int],
+        respawn: Callable[[Child, dict[str, Any]], None] | None = None,
+        pose_of: Callable[[int], tuple[float, float, float]] | None = None,
     ):
         """``pump(timeout_s)`` handles what the bus delivers and returns ``Done`` reports and
         vanished children; ``requests`` are the control messages from tools it has queued
-        (taken here); ``truth_tick``: robot id -> newest tick of its truth collected."""
-        self.s, self.rate, self.bus, self.pump = s, rate, bus, pump
+        (taken here); ``truth_tick``: robot id -> newest tick of its truth collected;
+        ``respawn(child, restart)`` starts a fresh process for a restart fault, at the pose
+        ``pose_of(robot)`` (the newest truth collected)."""
+        self.s, self.rate, self.bus, self._pump = s, rate, bus, pump
         self.requests = requests
         self.sup, self.progress, self.out = sup, progress, out
         self.truth_tick = truth_tick
+        self.respawn, self.pose_of = respawn, pose_of
         self.faults = faults.schedule(s)
         self.faults_said = -1  # fault changes are said up to this tick
+        self.held: list[Any] = []  # what the bus delivered while a fault was being carried out
+        self.applied: set[tuple[int, str]] = set()  # (fault index, "start"/"end") carried out on processes
+        self.epoch_s = 0.0
+
+    def pump(self, timeout_s: float) -> list[Any]:
+        items, self.held = self.held + self._pump(timeout_s if not self.held else 0.0), []
+        return items
 
     def fault_note(self, k: int) -> str:
         """Say the scheduled faults that began or ended up to tick ``k``; the ones in force."""
@@ -67,20 +83,127 @@ class ClockDriver:
         self.faults_said = max(self.faults_said, k)
         return ", ".join(self.faults.active_specs(k))
 
-    def kill_scheduled(self, ls: Lockstep, k: int) -> None:
-        """Lockstep: before tick ``k`` goes out, SIGKILL the process of every robot the fault
-        schedule kills at ``k`` for good (no restart follows: a restart needs the node's
-        state, so such a kill stays inside the node) and stop waiting for it. Its node
-        would publish nothing from ``k`` on anyway, so the run is the in-process one."""
-        for f in self.faults.windows("kill"):
-            if f.start != k or any(r.robot == f.robot for r in self.faults.windows("restart")):
+    # -------------------------------------------------------------- faults on processes
+
+    def process_faults(self, k: int, ls: Lockstep | None = None) -> None:
+        """Carry out on the processes the kills, restarts and freezes of the schedule due by
+        tick ``k`` (lockstep: just before tick ``k`` goes out; realtime: at the wall clock's
+        tick). A node whose kind acts on them is silent while killed or frozen anyway, so a
+        lockstep run is the in-process one; here the process itself dies (SIGKILL), hangs
+        (SIGSTOP, then SIGCONT at the end of the freeze) or starts afresh (a new process that
+        joins at its restart tick). Remote robots keep the faults inside their nodes."""
+        for i, f in enumerate(self.faults.faults):
+            if f.kind not in ("kill", "restart", "freeze"):
                 continue
-            for c in self.sup.children:
-                if c.vehicle and c.index == f.robot and c.popen is not None and not c.crashed and c.in_barrier:
-                    c.popen.kill()
-                    c.popen.wait()
-                    self.sup.crash(c, f"killed by the fault schedule at tick {k}")
-                    ls.members.discard(c.nid)
+            c = next((c for c in self.sup.children if c.vehicle and c.index == f.robot), None)
+            if c is None or c.remote or not c.process_faults or c.popen is None:
+                continue
+            due = f.start
+            if f.kind == "restart" and ls is None and c.crashed:  # realtime: start it up ahead of its tick
+                due -= int(RESTART_LEAD_S * self.rate / self.s.run.tick_s)
+            if due <= k and (i, "start") not in self.applied:
+                self.applied.add((i, "start"))
+                if f.kind == "kill" and not c.crashed:
+                    self._kill(c, k, ls)
+                    c.killed_at = k
+                elif f.kind == "restart":
+                    if not c.crashed:  # a reboot of a running robot
+                        self._kill(c, k, ls)
+                        c.killed_at = k
+                    self._restart(c, f.start, ls)
+                elif f.kind == "freeze" and not c.crashed:
+                    c.popen.send_signal(signal.SIGSTOP)
+                    c.frozen = True
+                    say(f"\n{c.name} frozen at tick {k} (SIGSTOP, pid {c.popen.pid})")
+            if f.kind == "freeze" and f.end <= k and f.end < self.s.ticks and (i, "end") not in self.applied:
+                self.applied.add((i, "end"))
+                if c.frozen and not c.crashed:
+                    c.popen.send_signal(signal.SIGCONT)
+                    c.frozen = c.hung = False
+                    if ls is not None:
+                        ls.members.add(c.nid)
+                    say(f"\n{c.name} resumed at tick {k} (SIGCONT): back in the barrier")
+
+    def thaw(self) -> None:
+        """The run is over: resume every frozen process, so that it finishes and exits."""
+        for c in self.sup.children:
+            if c.frozen and c.popen is not None:
+                c.popen.send_signal(signal.SIGCONT)
+                c.frozen = False
+
+    def _kill(self, c: Child, k: int, ls: Lockstep | None) -> None:
+        c.popen.kill()
+        c.popen.wait()
+        self.sup.crash(c, f"killed by the fault schedule at tick {k}")
+        c.frozen = c.hung = False
+        if ls is not None:
+            ls.members.discard(c.nid)
+
+    def _wait(self, until: Callable[[], bool], timeout_s: float) -> bool:
+        """Let the bus deliver (kept for the clock loop) until ``until()`` or the timeout."""
+        deadline = time.monotonic() + timeout_s
+        while not until() and time.monotonic() < deadline and not self.sup.signals.interrupted:
+            self.held.extend(self._pump(POLL_S))
+        return until()
+
+    def _restart(self, c: Child, k: int, ls: Lockstep | None) -> None:
+        """A fresh process for ``c`` whose first tick is ``k``, standing at its newest true pose."""
+        if self.respawn is None or self.pose_of is None:
+            return
+        # the old token must be gone (the new one has the same name), and (lockstep) the truth
+        # it published last collected: the pose at its kill, where it has stood since
+        last = c.killed_at if ls is not None else 0
+        self._wait(lambda: not c.present and self.truth_tick.get(c.index, 0) >= last, RESPAWN_WAIT_S)
+        pose = self.pose_of(c.index)
+        c.ready = c.finished = c.crashed = c.frozen = c.hung = False
+        c.gone_at = None
+        self.respawn(c, {"tick": k, "pose": list(pose), "epoch_s": self.epoch_s, "rate": self.rate})
+        c.restarts += 1
+        say(
+            f"\n{c.name} restarted for tick {k}: a fresh process (pid {c.popen.pid}) at ({pose[0]:.2f}, {pose[1]:.2f}, {pose[2]:.2f})"
+        )
+        if ls is None:
+            return
+        if self._wait(lambda: c.ready or c.popen.poll() is not None, RESTART_READY_S) and c.ready:
+            ls.members.add(c.nid)
+        else:
+            self.sup.crash(c, f"its restarted process was not up within {RESTART_READY_S:g} s")
+
+    def hung(self, ls: Lockstep, since_s: float) -> list[Any]:
+        """Lockstep: drop the members that have not reported the tick in flight for
+        ``run.hang_timeout_s`` since it went out (``since_s``); the steps that follows."""
+        timeout = self.s.run.hang_timeout_s
+        if ls.finished or time.monotonic() - since_s <= timeout:
+            return []
+        steps = []
+        for nid in sorted(ls.members - ls.done.keys()):
+            c = self.sup.by_nid.get(nid)
+            if c is None or c.hung:
+                continue
+            c.hung = True
+            c.hung_drops += 1
+            why = "it is frozen by the fault schedule" if c.frozen else "a hung process?"
+            say(
+                f"\n{c.name} sent no Done for tick {ls.k} within {timeout:g} s ({why}): the clock goes on without it until it reports again"
+            )
+            steps.append(ls.drop(nid))
+        return steps
+
+    def back(self, ls: Lockstep, d: Done) -> Any:
+        """Lockstep: a Done from a member dropped as hung (not frozen on purpose): it runs the
+        ticks it missed back to back, and is taken back once it reports the tick in flight."""
+        c = self.sup.by_nid.get(d.node)
+        if d.final or c is None or not c.hung or c.frozen or c.crashed or d.node in ls.members:
+            return None
+        if d.tick < ls.k:
+            if not c.catching_up:
+                c.catching_up = True
+                say(f"\n{c.name} reported tick {d.tick}: back in the barrier once it has caught up with tick {ls.k}")
+            return None
+        c.hung = c.catching_up = False
+        ls.members.add(d.node)
+        say(f"\n{c.name} caught up: back in the barrier at tick {ls.k}")
+        return ls.on_done(d)
 
     # -------------------------------------------------------------- lockstep
 
@@ -101,16 +224,19 @@ class ClockDriver:
             ls.request(req.msg, req.at_s)
         self.requests.clear()
         out.t_first = time.monotonic()
+        self.process_faults(0, ls)
         self.publish_step(ls.start())
+        tick_out = time.monotonic()
         last_k, last_change, last_sup = 0, time.monotonic(), 0.0
         stop_deadline = math.inf
         while not ls.finished:
             steps = []
             for item in self.pump(POLL_S):
                 if isinstance(item, Done):
-                    steps.append(ls.on_done(item))
+                    steps.append(ls.on_done(item) or self.back(ls, item))
                 elif isinstance(item, Child):
                     steps.append(ls.drop(item.nid))
+            steps.extend(self.hung(ls, tick_out))
             for req in self.requests:
                 ls.request(req.msg, req.at_s)
             self.requests.clear()
@@ -134,8 +260,9 @@ class ClockDriver:
                     if step.tick.final:
                         out.t_end = time.monotonic()
                     else:
-                        self.kill_scheduled(ls, step.tick.tick)
+                        self.process_faults(step.tick.tick, ls)
                     self.publish_step(step)
+                    tick_out = time.monotonic()
             self.progress.update(
                 ls.completed * self.s.run.tick_s,
                 now - out.t_first,
@@ -154,6 +281,7 @@ class ClockDriver:
         )
         out.completed = ls.completed
         out.forwarded = ls.forwarded
+        self.thaw()
 
     # -------------------------------------------------------------- realtime
 
@@ -163,6 +291,7 @@ class ClockDriver:
         n = len(sup.children)
         epoch = time.time() + EPOCH_LEAD_S + EPOCH_LEAD_S_PER_NODE * n
         rt = Realtime(epoch, self.s.run.tick_s, self.rate)
+        self.epoch_s = epoch
         out.cpu_first = time.process_time()
         self.bus.publish(Tick(0, False, epoch, self.rate, ()))
         out.t_first = time.monotonic() + (epoch - time.time())
@@ -183,6 +312,8 @@ class ClockDriver:
                 sup.supervise()
                 last_sup = now
             k_now = rt.tick_at(time.time())
+            if k_now >= 0 and not final_sent:
+                self.process_faults(k_now)
             for q in [q for q in queued if q[0] <= max(k_now, 0) * self.s.run.tick_s + TICK_EPS_S]:
                 queued.remove(q)
                 self.bus.publish(q[1], -1)  # delivered at each node's next tick
@@ -216,6 +347,7 @@ class ClockDriver:
                 sum(self.bus.received.values()),
                 note=self.fault_note(int(round(sim_s / self.s.run.tick_s))),
             )
+        self.thaw()
         # the run lasts at least until its last tick's period is over
         out.t_end = max(time.monotonic(), out.t_first + rt.due(self.s.ticks) - epoch)
         barrier = [c for c in sup.children if c.in_barrier and not c.crashed]

@@ -13,6 +13,11 @@ client, declares its subscribers and then its liveliness token, and runs the clo
   whatever was published in earlier ticks and has arrived; late ticks run back to back and
   are counted as deadline misses.
 
+A process started in the middle of a run (a robot restarted by the fault schedule: the
+launcher passes ``--restart JSON`` with its first tick, its pose and the realtime clock's
+epoch) ignores the ticks before its first one and runs that one on an empty inbox (a fresh
+process has heard nothing, as :mod:`fleet.runtime.inproc` delivers it at a restart).
+
 At the end (``Tick(final)``, or the last realtime tick) the node's ``finish()`` messages, a
 :class:`fleet.wire.runtime.NodeReport` and a final ``Done`` with its totals are sent.
 The process dies with the launcher (parent-death signal, plus a parent-pid check) and runs a
@@ -123,8 +128,12 @@ class Host:
     """Runs one node on a bus under a clock; see the module docstring. What it hears is its
     :class:`~fleet.runtime.inbox.Inbox`, what it says its :class:`~fleet.runtime.outbox.Outbox`."""
 
-    def __init__(self, node: Any, nid: int, s: Any, bus: Any, *, clock: str, stop: _Stop, parent_pid: int):
+    def __init__(
+        self, node: Any, nid: int, s: Any, bus: Any, *, clock: str, stop: _Stop, parent_pid: int, restart: dict | None = None
+    ):
         self.node, self.nid, self.s, self.bus = node, nid, s, bus
+        self.restart = restart  # {"tick", "epoch_s", "rate"}: a process started in the middle of the run
+        self.first_tick = int(restart["tick"]) if restart else 0
         self.clock, self.stop, self.parent_pid = clock, stop, parent_pid
         # an observer (the recorder) is outside the barrier: it sends no Done, and it logs every
         # tick up to the last one completed before it stops
@@ -132,8 +141,9 @@ class Host:
         self.inbox = Inbox(node, s, bus)
         self.outbox = Outbox(bus, nid, observer=self.observer)
         self.pending: list[Any] = []  # Tick messages not yet run
-        self.newest_tick = -1  # the newest non-final tick queued
+        self.newest_tick = self.first_tick - 1  # the newest non-final tick queued
         self.ticks_run = 0
+        self.skipped = 0  # lockstep ticks that ran without this node (it hung)
         self.wait_s = 0.0
         self.compute_s = 0.0
         self.rt: Any = None  # the realtime clock, with its deadline statistics
@@ -219,6 +229,7 @@ class Host:
             if not self.observer and any(t.final for t in self.pending):
                 self.final_tick = next(t for t in self.pending if t.final).tick  # stop now
                 return
+            self._skip_missed()
             while self.pending:
                 t = self.pending[0]
                 if t.final:  # an observer logs every tick up to the last one completed
@@ -226,7 +237,7 @@ class Host:
                         self._drain_for(t, OBSERVER_DRAIN_S)
                     self.final_tick = t.tick
                     return
-                inbox = self.inbox.inputs(t)
+                inbox = [] if t.tick == self.first_tick > 0 else self.inbox.inputs(t)
                 if inbox is None:
                     break
                 self.pending.pop(0)
@@ -245,6 +256,19 @@ class Host:
             else:
                 self.receive(POLL_S)
 
+    def _skip_missed(self) -> None:
+        """A barrier member has one tick at a time: several queued means the clock went on
+        without it (a hung or frozen process, dropped and now back): the ticks it missed are
+        gone, as they are for a real process that hung; it runs the newest (its plant has
+        stood still meanwhile). An observer logs every tick and skips none."""
+        ticks = [t for t in self.pending if not t.final]
+        if self.observer or len(ticks) < 2:
+            return
+        self.skipped += len(ticks) - 1
+        log.warning("ticks %d-%d ran without this node; going on from tick %d", ticks[0].tick, ticks[-2].tick, ticks[-1].tick)
+        self.pending = [ticks[-1]] + [t for t in self.pending if t.final]
+        self.inbox.prune(ticks[-1].tick - 1)
+
     def _drain_for(self, t: Any, timeout_s: float) -> None:
         deadline = time.monotonic() + timeout_s
         while (inbox := self.inbox.inputs(t)) is None and time.monotonic() < deadline and not self.stop.flag:
@@ -253,7 +277,7 @@ class Host:
             self.node.tick(t.tick, inbox)
 
     def realtime(self) -> None:
-        start = None
+        start = Tick(self.first_tick, False, self.restart["epoch_s"], self.restart["rate"], ()) if self.restart else None
         while start is None and not self.stop.flag:
             self.receive(POLL_S)
             for t in self.pending:
@@ -266,7 +290,7 @@ class Host:
 
         clock = self.rt = Realtime(start.epoch_s, self.s.run.tick_s, start.rate)
         period = clock.period_s
-        for k in range(self.s.ticks):
+        for k in range(self.first_tick, self.s.ticks):
             due = clock.due(k)
             while (now := time.time()) < due and not self.stop.flag:
                 self.receive(due - now)
@@ -274,7 +298,8 @@ class Host:
                     return
             if self.stop.flag:
                 return
-            self.run_tick(k, self.inbox.arrived(k))
+            inbox = self.inbox.arrived(k)
+            self.run_tick(k, [] if k == self.first_tick > 0 else inbox)
             self.final_tick = k + 1
             clock.ended(k, time.time())
             self.receive(0.0)
@@ -327,11 +352,12 @@ class Host:
         )
 
 
-def host_main(run_dir: Path, kind: str, index: int, parent_pid: int, s: Any = None) -> int:
+def host_main(run_dir: Path, kind: str, index: int, parent_pid: int, s: Any = None, restart: dict | None = None) -> int:
     """Build the node described by ``run_dir`` and run it; the process's exit code.
 
     ``s``: the scenario, if the caller has it already (a forked child inherits the
-    launcher's validated copy); otherwise it is read from ``scenario.json``."""
+    launcher's validated copy); otherwise it is read from ``scenario.json``. ``restart``:
+    ``{"tick", "pose", "epoch_s", "rate"}`` of a process started in the middle of the run."""
     die_with_parent(parent_pid)
     try:  # the launcher (router, clock, collector) is everyone's critical path: it goes first
         os.nice(NODE_NICE)
@@ -346,6 +372,8 @@ def host_main(run_dir: Path, kind: str, index: int, parent_pid: int, s: Any = No
         datefmt="%H:%M:%S",
     )
     cfg = json.loads((run_dir / "run.json").read_text())
+    if restart:
+        cfg["pose"] = tuple(float(v) for v in restart["pose"])  # where the vehicle stands (nodes.RunContext)
 
     # Zenoh's runtimes on one worker thread (default: 9 threads): a node has one link and a
     # few samples a tick; fewer threads cut ~15 % of a robot's CPU. ZENOH_RUNTIME overrides.
@@ -362,7 +390,9 @@ def host_main(run_dir: Path, kind: str, index: int, parent_pid: int, s: Any = No
         stop = _Stop()
         secret = bytes.fromhex(cfg["secret"]) if cfg.get("secret") else None
         bus = transport.Bus(session, cfg["run"], s.radio.cell_m, transport.run_limits(s), secret)
-        host = Host(node, nodes.node_id(kind, index), s, bus, clock=cfg["clock"], stop=stop, parent_pid=parent_pid)
+        host = Host(
+            node, nodes.node_id(kind, index), s, bus, clock=cfg["clock"], stop=stop, parent_pid=parent_pid, restart=restart
+        )
         prof_dir = os.environ.get("FLEET_PROFILE")  # development aid: cProfile every node
         only = os.environ.get("FLEET_PROFILE_NODES")  # or only these (comma-separated names)
         if not prof_dir or (only and node.name not in only.split(",")):
@@ -419,8 +449,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--kind", required=True)
     p.add_argument("--index", type=int, default=0)
     p.add_argument("--parent-pid", type=int, required=True)
+    p.add_argument("--restart", type=json.loads, default=None, help='a restart: {"tick", "pose", "epoch_s", "rate"}')
     args = p.parse_args(argv)
-    return host_main(args.run_dir, args.kind, args.index, args.parent_pid)
+    return host_main(args.run_dir, args.kind, args.index, args.parent_pid, restart=args.restart)
 
 
 if __name__ == "__main__":

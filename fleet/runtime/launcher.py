@@ -105,6 +105,7 @@ class Launcher:
                     remote=k.vehicle and index in self.remote_ids,
                     vehicle=k.vehicle,
                     in_barrier=k.in_barrier,
+                    process_faults=k.process_faults,
                     exit_timeout_s=k.exit_timeout_s,
                 )
             )
@@ -238,6 +239,8 @@ class Launcher:
                                 self.progress,
                                 self.out,
                                 self.collector.truth_tick,
+                                respawn=self.respawn,
+                                pose_of=self.collector.pose_of,
                             )
                             clocks.lockstep() if self.clock == "lockstep" else clocks.realtime()
                         else:  # stopped or failed before tick 0: let the nodes that are up finish
@@ -252,6 +255,11 @@ class Launcher:
                 stop_children(self.children, 0.0, quiet=True)  # only if the router never opened
             # still under the handlers: a signal while the summary is made is counted, not fatal
             return self.collector.summarise(self.sup, self.bus, self.out)
+
+    def respawn(self, c: Child, restart: dict[str, Any]) -> None:
+        """Start a fresh process for ``c`` in the middle of the run (a restart fault)."""
+        spawn(c, self.run_dir, self.s, "exec", restart)
+        self.write_run_json()  # its pid, for the tools and the tests that clean up after it
 
     # -------------------------------------------------------------- events
 

@@ -54,6 +54,7 @@ class Supervisor:
         c = self.by_name.get(item.name)
         if c is None:
             return None
+        c.present = item.alive
         if item.alive:
             c.ready = True
         elif not c.finished and not c.crashed and c.gone_at is None:

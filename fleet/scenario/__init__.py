@@ -243,6 +243,7 @@ def validate(s: Scenario) -> None:
     _require(1 <= r.substeps <= 1000, f"run.substeps must be in 1..1000, got {r.substeps}")
     _require(1 <= r.guidance_every <= r.substeps, "run.guidance_every must be in 1..substeps")
     _require(r.transient_s >= 0, "run.transient_s must be >= 0")
+    _require(r.hang_timeout_s > 0, f"run.hang_timeout_s must be > 0, got {r.hang_timeout_s}")
     _require(r.vehicle in _VEHICLES, f"run.vehicle must be one of {', '.join(sorted(_VEHICLES))}; got '{r.vehicle}'")
     _require(
         a.init_x_m[0] < a.init_x_m[1] and a.init_y_m[0] < a.init_y_m[1],

@@ -23,6 +23,9 @@ class RunSpec:
     guidance_every: int = 1  # the flocking law (4.3) runs every this many onboard steps
     transient_s: float = 5.0  # metrics of tracking error start after this
     vehicle: str = "robot"  # the vehicles' node kind: robot (Chapter 4 unicycles) or a plug-in's
+    # lockstep, processes: a node that sends no Done this long (wall clock) after a tick went
+    # out is dropped from the barrier as hung, and taken back when it reports again
+    hang_timeout_s: float = 10.0
 
 
 @dataclass(frozen=True)

@@ -26,10 +26,10 @@ AREA_KEEP_TICKS = 4
 
 
 class Receiver:
-    """The receiving radio of vehicle ``me`` starting at ``(x, y)``: ``spec`` is the
-    scenario's ``[radio]`` table, ``tick_s`` the run's tick."""
+    """The receiving radio of vehicle ``me`` starting at ``(x, y)`` at tick ``boot_tick``:
+    ``spec`` is the scenario's ``[radio]`` table, ``tick_s`` the run's tick."""
 
-    def __init__(self, spec: Any, tick_s: float, me: int, seed: int, x: float, y: float):
+    def __init__(self, spec: Any, tick_s: float, me: int, seed: int, x: float, y: float, boot_tick: int = 0):
         self.spec, self.tick_s, self.me, self.seed = spec, tick_s, me, seed
         self.params = radio.RadioParams.of(spec)
         self.link_bad: dict[int, bool] = {}
@@ -38,12 +38,19 @@ class Receiver:
         self.latency_hist: dict[int, int] = {}
         rs = spec
         self.area = cells.area(x, y, rs.range_m, rs.cell_margin_m, rs.cell_m) if rs.cell_m > 0 else None
-        self._listen = {0: self.area.cells} if self.area is not None else None
+        self._listen = {boot_tick: self.area.cells} if self.area is not None else None
 
     def area_for(self, published_tick: int) -> frozenset[cells.Cell] | None:
         """The cells whose broadcasts published during that tick this vehicle hears
-        (``None``: every cell, or a tick it no longer remembers)."""
-        return None if self._listen is None else self._listen.get(published_tick)
+        (``None``: every cell, or a tick it no longer remembers). A tick it skipped (a process
+        that hung) has the area of the newest tick before it: it has not moved since."""
+        if self._listen is None:
+            return None
+        got = self._listen.get(published_tick)
+        if got is None:
+            older = [k for k in self._listen if k < published_tick]
+            got = self._listen[max(older)] if older else None
+        return got
 
     def follow(self, k: int, x: float, y: float) -> None:
         """End of tick ``k`` at ``(x, y)``: the area for the broadcasts of tick ``k + 1``."""
@@ -52,7 +59,8 @@ class Receiver:
         rs = self.spec
         self.area = cells.follow(self.area, x, y, self.params.range_m, rs.cell_margin_m, rs.cell_m)
         self._listen[k + 1] = self.area.cells
-        self._listen.pop(k + 1 - AREA_KEEP_TICKS, None)
+        for old in [j for j in self._listen if j <= k + 1 - AREA_KEEP_TICKS]:
+            del self._listen[old]
 
     def hear(self, k: int, msg: Any, x: float, y: float, blocked: Callable[[int, int, int], bool] | None = None) -> None:
         """A broadcast reached the antenna at tick ``k``; the receiver is at ``(x, y)``.
@@ -94,12 +102,6 @@ class Receiver:
             self.params = self.params.with_link(change.a, change.b, change.loss, change.latency_ms)
         else:
             self.params = self.params.updated(change)
-
-    def reboot(self) -> None:
-        """The vehicle's software restarted: link states, held messages and live impairments
-        are gone; the counters and the listening area (the hardware's; it has not moved) stay."""
-        self.params = radio.RadioParams.of(self.spec)
-        self.link_bad, self.pending = {}, []
 
     def stats(self, tick: int) -> m.RadioStats:
         c = self.counts

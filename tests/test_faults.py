@@ -241,6 +241,38 @@ def test_fleet_fault_refuses_a_bad_spec_with_exit_2(capsys):
     assert capsys.readouterr().err.count("\n") == 1
 
 
+def _telemetry(s: sc.Scenario) -> tuple[dict[int, list[m.Telemetry]], object]:
+    got: dict[int, list[m.Telemetry]] = {}
+
+    def tap(k: int, sent: list[m.Message]) -> None:
+        for msg in sent:
+            if isinstance(msg, m.Telemetry):
+                got.setdefault(msg.robot_id, []).append(msg)
+
+    rec, _ = inproc.run(s, 0, on_tick=tap)
+    return got, rec
+
+
+def test_each_robot_says_how_many_neighbours_are_stale_and_how_many_it_forgot():
+    """Telemetry (and the Rerun view per_robot/neighbours): neighbours in use, of those with a
+    state older than two radio periods, and those forgotten so far (radio.neighbour_timeout_s).
+    A perfect radio leaves none stale; 300 ms of latency (three periods) makes every one
+    stale, and at 600 ms (past the 0.5 s timeout) every state is forgotten on arrival."""
+    base = SMALL.replace(run={"duration_s": 4.0})
+    later = round(2.0 / TICK_S)  # the first states have arrived
+    clean, rec = _telemetry(base)
+    assert all(x.stale_neighbours == 0 for xs in clean.values() for x in xs[later:] if x.neighbours > 0)
+    assert sum(x.neighbours for xs in clean.values() for x in xs[later:]) > 0
+    for i, xs in clean.items():  # the counter is the radio's: the final report says the same
+        assert xs[-1].forgotten_neighbours == rec.stats[i].forgotten
+    slow, _ = _telemetry(base.replace(radio={"latency_ms": 300.0}))
+    in_use = [(x.neighbours, x.stale_neighbours) for xs in slow.values() for x in xs[later:]]
+    assert sum(n for n, _ in in_use) > 0 and all(st == n for n, st in in_use)
+    late, rec = _telemetry(base.replace(radio={"latency_ms": 600.0}))
+    assert all(x.neighbours == 0 for xs in late.values() for x in xs)
+    assert sum(xs[-1].forgotten_neighbours for xs in late.values()) > 0
+
+
 # ----------------------------------------------------------------------------- over Zenoh
 
 PROCESS_FAULTS = (

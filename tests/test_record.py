@@ -32,7 +32,7 @@ def test_ids_and_ticks_outside_the_run_are_refused_and_change_nothing():
         m.Truth(N, 1, 0.05, 9.0, 9.0, 0.0, 0.0, 0.0),
         m.Truth(0, -1, 0.05, 9.0, 9.0, 0.0, 0.0, 0.0),
         m.Truth(0, T, 0.05, 9.0, 9.0, 0.0, 0.0, 0.0),
-        m.Telemetry(-2, 1, 0.05, *([0.0] * 14), 0, 0.0),
+        m.Telemetry(-2, 1, 0.05, *([0.0] * 14), 0, 0.0, 0, 0),
         m.TargetState(-1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
         m.RadioStats(-1, 0, 0, 0, 0, 0, 0, 0, 0, ()),
     ]

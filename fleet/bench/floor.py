@@ -68,7 +68,7 @@ def _payloads(n: int) -> dict[str, Any]:
     return {
         "sim": m.encode(m.SimState(0, 2, 0.1, 1.0, 1.0, 0.5, 1.0, 0.1, 1.0, 1.0)),
         "truth": m.encode(m.Truth(0, 2, 0.1, 1.0, 1.0, 0.5, 1.0, 0.1)),
-        "telemetry": m.encode(m.Telemetry(0, 2, 0.1, *([1.0] * 14), 3, 0.1)),
+        "telemetry": m.encode(m.Telemetry(0, 2, 0.1, *([1.0] * 14), 3, 0.1, 0, 0)),
         "stats": m.encode(m.RadioStats(0, 20, 10, 30, 28, 1, 1, 0, 0, ((0, 28), (50, 0), (100, 0)))),
         "target": m.encode(m.TargetState(2, 0.1, 1.0, 1.0, 0.5, 1.0, 0.0)),
         "poses": [m.encode(m.PoseFix(i, 2, 0.1, 0.05, 1.0, 1.0, 0.5, 0.01, 0.01, 3)) for i in range(n)],

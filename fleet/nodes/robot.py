@@ -148,7 +148,8 @@ class RobotNode:
         self.est = estimation.init(0.0, x, y, th, self.est_p)
         self.sim = (x, y, th)
         self.v_s = self.w_s = self.v_c = self.w_c = self.u_v = self.u_w = 0.0
-        self.n_neighbours = 0
+        self.n_neighbours = self.n_stale = 0
+        self.stale_after_s = m.STALE_PERIODS * s.radio.period_s  # a neighbour's state this old is stale
         self.rx = Receiver(s.radio, s.run.tick_s, robot_id, seed, x, y)  # the emulated radio's receiving side
         self.radio_every = max(1, int(round(s.radio.period_s / s.run.tick_s)))
         self.stats_every = max(1, int(round(STATS_EVERY_S / s.run.tick_s)))
@@ -212,6 +213,7 @@ class RobotNode:
         # their stamps; the flocking law runs every `guidance_every` onboard steps
         nb = [(n.x, n.y, n.v * math.cos(n.theta), n.v * math.sin(n.theta), n.t) for _, n in sorted(self.neighbours.items())]
         self.n_neighbours = len(nb)
+        self.n_stale = sum(1 for n in self.neighbours.values() if t0 - n.t > self.stale_after_s)
         tgt = self.target
         if tgt is not None:
             tg = (tgt.x, tgt.y, tgt.v * math.cos(tgt.theta), tgt.v * math.sin(tgt.theta), tgt.t_s, tgt.v, tgt.theta)
@@ -258,6 +260,8 @@ class RobotNode:
                 sig_w,
                 self.n_neighbours,
                 age,
+                self.n_stale,
+                self.rx.counts["forgotten"],
             )
         )
         if k1 % self.stats_every == 0:

@@ -23,7 +23,7 @@ from fleet.scenario import Scenario
 from fleet.wire import messages as m
 
 TRAIL_S = 10.0  # how much of every robot's path the trail keeps
-TELEMETRY_COLUMNS = 7  # v_s, w_s, v_c, w_c, sigma_v, sigma_w, neighbours
+TELEMETRY_COLUMNS = 9  # v_s, w_s, v_c, w_c, sigma_v, sigma_w, neighbours heard, stale, forgotten
 
 Pair = tuple[int, int]  # (robot, robot), or (robot, -1) for a robot and the target
 
@@ -91,7 +91,17 @@ class FleetFrame:
                 i = msg.robot_id
                 if 0 <= i < n:
                     self.qs[i] = (msg.sim_x, msg.sim_y, msg.sim_theta)
-                    self.telem[i] = (msg.v_s, msg.w_s, msg.v_c, msg.w_c, msg.sigma_v, msg.sigma_w, msg.neighbours)
+                    self.telem[i] = (
+                        msg.v_s,
+                        msg.w_s,
+                        msg.v_c,
+                        msg.w_c,
+                        msg.sigma_v,
+                        msg.sigma_w,
+                        msg.neighbours,
+                        msg.stale_neighbours,
+                        msg.forgotten_neighbours,
+                    )
                     news.telemetry = True
             elif isinstance(msg, m.TargetState):
                 self.target[:] = (msg.x, msg.y, msg.theta, msg.v)

@@ -67,7 +67,7 @@ def blueprint(s: Scenario) -> Any:
             ts("Speed v and command v_c [m/s]", "per_robot/v_mps"),
             ts("Turn rate w and command w_c [rad/s]", "per_robot/w_rps"),
             ts("L1 estimates sigma_hat_v, sigma_hat_w", "per_robot/sigma_hat"),
-            ts("Neighbours heard", "per_robot/neighbours"),
+            ts("Neighbours in use, stale, forgotten so far", "per_robot/neighbours"),
             name="Per robot",
         ),
         rrb.Tabs(

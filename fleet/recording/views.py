@@ -28,7 +28,7 @@ ROBOT_SERIES = (  # entity and its per-robot series (robot i is instance i, then
     ("per_robot/v_mps", ("v", "v_c")),
     ("per_robot/w_rps", ("w", "w_c")),
     ("per_robot/sigma_hat", ("sigma_hat_v", "sigma_hat_w")),
-    ("per_robot/neighbours", ("neighbours",)),
+    ("per_robot/neighbours", ("neighbours", "stale", "forgotten")),  # in use, of those stale, forgotten so far
 )
 NETWORK_TOTALS = ("sent", "heard", "delivered", "dropped_range", "dropped_loss", "dropped_fault", "forgotten")
 PERIOD_COUNTS = ("heard", "delivered", "dropped_range", "dropped_loss")  # LinkReplay.hear's counts
@@ -247,7 +247,13 @@ class Views:
     def per_robot(self, f: FleetFrame) -> None:
         t = f.telem
         err = np.hypot(f.q[:, 0] - f.qs[:, 0], f.q[:, 1] - f.qs[:, 1])
-        cols = (err, np.r_[f.v[:, 0], t[:, 2]], np.r_[f.v[:, 1], t[:, 3]], np.r_[t[:, 4], t[:, 5]], t[:, 6])
+        cols = (
+            err,
+            np.r_[f.v[:, 0], t[:, 2]],
+            np.r_[f.v[:, 1], t[:, 3]],
+            np.r_[t[:, 4], t[:, 5]],
+            np.r_[t[:, 6], t[:, 7], t[:, 8]],
+        )
         for (ent, _), col in zip(ROBOT_SERIES, cols):
             self.rec.log(ent, self.rr.Scalars(col))
 

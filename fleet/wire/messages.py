@@ -21,7 +21,8 @@ from typing import Any, ClassVar
 
 from fleet.wire import keys
 
-VERSION = 4  # 2: manifests name the spatial cell; 3: node reports count drops by cause; 4: radio stats
+VERSION = 5  # 2: manifests name the spatial cell; 3: node reports count drops by cause; 4: radio stats;
+# 5: telemetry counts stale and forgotten neighbours
 # count fault drops and forgotten neighbours
 
 
@@ -179,6 +180,9 @@ class Truth:
     w: float
 
 
+STALE_PERIODS = 2  # Telemetry.stale_neighbours: states older than this many radio periods (one or more lost or late)
+
+
 @register
 @dataclass(frozen=True)
 class Telemetry:
@@ -205,6 +209,8 @@ class Telemetry:
     sigma_w: float
     neighbours: int
     fix_age_s: float  # age of the newest pose fix used (-1 before the first)
+    stale_neighbours: int  # neighbours whose newest state is older than STALE_PERIODS radio periods
+    forgotten_neighbours: int  # neighbours forgotten so far (no state for radio.neighbour_timeout_s)
 
 
 @register

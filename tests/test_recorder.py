@@ -343,3 +343,19 @@ def test_streaming_to_a_running_server(run, tmp_path, private_home):
             server.kill()
             server.wait()
     assert r.complete and r.record.sha256() == run.rec.sha256() and r.record.stats == run.rec.stats
+
+
+def test_a_recorder_behind_its_run_logs_the_data_undrawn_and_readback_is_unchanged(run, tmp_path):
+    """Far behind in a realtime run the recorder logs each tick's data and events but skips
+    the views: the recording then reads back to the same run bit for bit, with no drawing."""
+    sink = recorder.RerunSink(run.s, rrd_path=tmp_path / "recording.rrd", info={"transport": "inproc", "clock": "realtime"})
+    for k, msgs in enumerate(run.ticks):
+        sink.observe(k, msgs, draw=k < 20)  # it falls behind after tick 20
+    sink.observe(run.s.ticks - 1, run.final, draw=False)
+    sink.close()
+    assert sink.ticks_undrawn == len(run.ticks) + 1 - 20
+    r = readback.read(tmp_path / "recording.rrd")
+    assert r.complete and r.record.sha256() == run.rec.sha256()
+    inv, full = _inventory(tmp_path / "recording.rrd"), _inventory(run.path)
+    drawn = [e for e in full if e.lstrip("/").startswith(("arena/", "per_robot/", "fleet/"))]
+    assert drawn and all(inv[e].rows < full[e].rows for e in drawn if full[e].rows > 20)

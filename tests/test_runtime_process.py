@@ -368,3 +368,29 @@ def test_a_signal_while_the_summary_is_made_does_not_lose_it(tmp_path):
         assert run.wait(120) == 0, run.err()[-3000:]
         summ = run.summary()
     assert summ["ticks_completed"] == round(10.0 / TICK_S)
+
+
+def test_a_child_still_working_at_the_end_is_waited_for_and_an_idle_one_is_not(tmp_path):
+    """End of a run: a child past its exit timeout that still uses CPU (a recorder catching
+    up) gets more time and exits by itself; one that is idle (hung) gets SIGTERM."""
+    from fleet.runtime.children import Child, stop_children
+
+    def child(name: str, code: str) -> Child:
+        c = Child("k", 0, 0, name, tmp_path / f"{name}.log", exit_timeout_s=1.0)
+        c.popen = subprocess.Popen([sys.executable, "-c", code])
+        return c
+
+    busy = child("busy", "import time\nwhile time.process_time() < 1.5: pass")  # 1.5 CPU s: past its 1 s timeout
+    idle = child("idle", "import time\ntime.sleep(60)")
+    try:
+        t0 = time.monotonic()
+        stop_children([busy, idle])
+        took = time.monotonic() - t0
+    finally:
+        for c in (busy, idle):
+            if c.popen.poll() is None:
+                c.popen.kill()
+                c.popen.wait()
+    assert busy.exit_code == 0  # it finished its work: not killed
+    assert idle.exit_code == -signal.SIGTERM
+    assert took < 30.0

@@ -6,16 +6,20 @@ topic, says nothing, and hands each tick's messages to :class:`fleet.recording.s
 
 from __future__ import annotations
 
+import logging
 from typing import Any
 
 from fleet import nodes
 from fleet.scenario import Scenario
 from fleet.wire.runtime import data_patterns
 
+log = logging.getLogger("fleet.recording.node")
+
 KIND = "recorder"  # the kind's name: a launcher starts it on request (extra_kinds)
 NODE_ID = -1
 ORDER = 99  # after every node that publishes
-EXIT_TIMEOUT_S = 60.0  # at the end it may still be flushing its recording
+EXIT_TIMEOUT_S = 60.0  # at the end it may still be flushing its recording (longer while it makes progress)
+DRAW_BEHIND_S = 2.0  # this far behind its run (in sim time), the recorder logs the data and skips drawing
 
 
 class RecorderNode:
@@ -28,6 +32,10 @@ class RecorderNode:
         cfg = ctx.config
         info = {"transport": "zenoh", "clock": cfg["clock"], "rate": cfg.get("rate", 1.0), "run": ctx.run_id}
         self.subscriptions = data_patterns()
+        # realtime: the host says how many ticks behind the wall clock each tick runs; far
+        # behind, only the data is logged (a lockstep recording is always drawn in full)
+        self.behind_ticks = 0
+        self.draw_behind_ticks = max(1, round(DRAW_BEHIND_S / s.run.tick_s))
         self.sink = RerunSink(
             s,
             rrd_path=ctx.run_dir / "recording.rrd",
@@ -40,11 +48,15 @@ class RecorderNode:
 
     def tick(self, k: int, inbox: list[Any]) -> list[Any]:
         if k > 0:
-            self.sink.observe(k - 1, inbox)
+            self.sink.observe(k - 1, inbox, draw=self.behind_ticks <= self.draw_behind_ticks)
         return []
 
     def finish(self) -> list[Any]:
         self.sink.close()
+        if self.sink.ticks_undrawn:
+            log.warning(
+                "fell behind the run: %d of %d ticks logged without drawing", self.sink.ticks_undrawn, self.sink.ticks_observed
+            )
         return []
 
 

@@ -130,6 +130,7 @@ class RerunSink:
         self.finalize = finalize
         self.closed = False
         self.ticks_observed = 0
+        self.ticks_undrawn = 0  # ticks observed with draw=False
         self.last_tick = 0
         self.t0_wall = time.perf_counter()
         self._record = RecordLayer(rr, self.rec)
@@ -209,8 +210,13 @@ class RerunSink:
 
     # -------------------------------------------------------------- per tick
 
-    def observe(self, k: int, msgs: list[Any]) -> None:
-        """Log everything published during tick ``k`` (stamped ``(k + 1) * tick_s``)."""
+    def observe(self, k: int, msgs: list[Any], draw: bool = True) -> None:
+        """Log everything published during tick ``k`` (stamped ``(k + 1) * tick_s``).
+
+        ``draw=False`` (a recorder that has fallen behind its run): the data (``record/...``,
+        from which :mod:`fleet.recording.readback` rebuilds the run bit for bit) and the
+        events are logged, the views are not drawn for this tick (about a quarter of the
+        cost; counted in ``ticks_undrawn``)."""
         if self.closed:
             return
         k1 = k + 1
@@ -230,20 +236,22 @@ class RerunSink:
             vw.cameras_on(mask)
         if news.seen.any():
             events += [views.alive_event(i, bool(news.seen[i])) for i in news.changed]
-            vw.arena(frame)
-            self._fleet(k1, events)
-        if news.telemetry:
+            if draw:
+                vw.arena(frame)
+                self._fleet(k1, events)
+        if draw and news.telemetry:
             vw.per_robot(frame)
-        self._links(k1, news, events)
-        if news.fixes:
+        self._links(k1, news, events, draw)
+        if draw and news.fixes:
             vw.fixes(news.fixes)
-        if news.radio_stats:
+        if draw and news.radio_stats:
             vw.network(frame.stats)
         for kv in self._kind_views:
             kv.tick(msgs)
         if events:
             vw.events(events)
         self.ticks_observed += 1
+        self.ticks_undrawn += not draw
         self.last_tick = max(self.last_tick, k1)
         if k1 % self._flush_every == 0:
             self.rec.flush(timeout_sec=0.0)  # start writing (not waited for): a crash loses at most this second
@@ -262,11 +270,12 @@ class RerunSink:
         if k1 % self._trail_every == 0 and len(frame.trail) > 1:
             vw.trails(frame)
 
-    def _links(self, k1: int, news: TickNews, events: list[str]) -> None:
+    def _links(self, k1: int, news: TickNews, events: list[str], draw: bool = True) -> None:
         """Replay the radio on this tick's simulator states, then follow and impair as the robots do."""
         if news.sims:
             delivered, counts = self._radio.hear(news.sims, news.receivers)
-            self._views.links(k1, delivered, counts, self._frame)
+            if draw:
+                self._views.links(k1, delivered, counts, self._frame)
         self._radio.follow(news.receivers)  # as each robot does at the end of its tick, before this tick's impairments
         for imp in news.impairs:  # robots apply an impairment after hearing that tick's states
             self._radio.impair(imp)

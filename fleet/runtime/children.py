@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 import signal
 import subprocess
@@ -25,6 +26,8 @@ EXIT_TIMEOUT_S = 5.0  # end of run: how long a node process may take to exit bef
 TERM_GRACE_S = 3.0  # then this long after SIGTERM before SIGKILL
 KILL_GRACE_S = 5.0  # and this long after SIGKILL to reap it
 SPAWN_METHODS = ("fork", "exec")
+WORKING_WAIT_FACTOR = 10  # end of run: a child still using CPU waits at most this many exit timeouts
+WORKING_CPU_S = 0.05  # CPU seconds used during an exit timeout that count as still working (an idle process uses ~0)
 
 
 def say(text: str) -> None:
@@ -150,12 +153,25 @@ def kill_now(children: list[Child]) -> None:
             c.popen.kill()
 
 
+def cpu_s(pid: int) -> float:
+    """CPU seconds process ``pid`` has used (NaN where /proc does not say)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return float("nan")
+
+
 def stop_children(children: list[Child], timeout_s: float | None = None, quiet: bool = False) -> None:
     """Wait for the children to exit (each ``timeout_s``, default its own
-    ``exit_timeout_s``), then SIGTERM, then SIGKILL; reap every one."""
+    ``exit_timeout_s``, extended while it keeps working: a child that used CPU during its
+    last ``exit_timeout_s`` gets another, up to :data:`WORKING_WAIT_FACTOR` of them; the
+    recorder, say, still writing what it has not caught up with), then SIGTERM, then
+    SIGKILL; reap every one."""
 
-    def wait_all(deadline_of: Any) -> None:
-        for c in children:
+    def wait_all(deadline_of: Any, among: list[Child] = children) -> None:
+        for c in among:
             if c.popen is None or c.popen.returncode is not None:
                 continue
             try:
@@ -164,7 +180,26 @@ def stop_children(children: list[Child], timeout_s: float | None = None, quiet: 
                 pass
 
     t0 = time.monotonic()
-    wait_all(lambda c: t0 + (c.exit_timeout_s if timeout_s is None else timeout_s))
+    if timeout_s is not None:
+        wait_all(lambda c: t0 + timeout_s)
+    else:
+        among = children
+        for _ in range(WORKING_WAIT_FACTOR):
+            used = {id(c): cpu_s(c.popen.pid) for c in among if c.popen is not None and c.popen.poll() is None}
+            wait_all(lambda c, start=time.monotonic(): start + c.exit_timeout_s, among)
+            among = [
+                c
+                for c in among
+                if c.popen is not None
+                and c.popen.poll() is None
+                and cpu_s(c.popen.pid) > used.get(id(c), math.inf) + WORKING_CPU_S
+            ]
+            if not among:
+                break
+            if not quiet:
+                log.warning(
+                    "%s still working; waiting up to %.0f s more", ", ".join(c.name for c in among), among[0].exit_timeout_s
+                )
     for sig, grace in ((signal.SIGTERM, TERM_GRACE_S), (signal.SIGKILL, KILL_GRACE_S)):
         alive = [c for c in children if c.popen is not None and c.popen.poll() is None]
         if not alive:

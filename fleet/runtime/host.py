@@ -191,6 +191,9 @@ class Host:
             self.pending.append(t)
 
     def run_tick(self, k: int, inbox: list[Any]) -> None:
+        if self.rt is not None and hasattr(self.node, "behind_ticks"):
+            # realtime: a node that does less when it falls behind the wall clock (the recorder)
+            self.node.behind_ticks = max(0, int((time.time() - self.rt.due(k)) / self.rt.period_s))
         t0 = time.perf_counter()
         out = self.node.tick(k, inbox)
         self.compute_s += time.perf_counter() - t0

@@ -56,3 +56,24 @@ def test_the_chapter3_study_end_to_end(tmp_path):
     assert l1["max ||q - q_id|| (m)"] > 0 and naive["max ||q - q_id|| (m)"] == 0  # no cascade: q_id is q
     again = studies.chapter3(tmp_path / "c3", seeds=[0], jobs=2, duration_s=1.0)  # resumed: nothing runs
     assert json.dumps(again["rows"]) == json.dumps(rep["rows"])
+
+
+def test_the_envelope_study_end_to_end(tmp_path, capsys):
+    """Every cell of the envelope, its worst case over the seeds and the guarantees held in
+    all of them; the runs are ``fleet sweep``'s own (a sweep of the same grid resumes them)."""
+    args = ["--robots", "4", "--duration-s", "2", "--seeds", "0"]
+    assert cli.main(["study", "envelope", "--out", str(tmp_path), *args]) == 0
+    rep = json.loads((tmp_path / "study.json").read_text())
+    cells = len(studies.ENVELOPE_LOSS) * len(studies.ENVELOPE_LATENCY_MS) + 4
+    assert len(rep["rows"]) == cells and "guarantees held" in capsys.readouterr().out
+    s = sc.load("ch4-flock-30")
+    for row in rep["rows"]:
+        held = row["guarantees held"].split(", ")
+        assert ("r_c" in held) == (row["min simulator distance (m)"] >= s.flocking.r_c_m)
+        assert ("contact" in held) == (row["contacts"] == 0)
+        assert ("d_e" in held) == (row["max tracking error (m)"] <= s.design.d_e_m)
+    runs = (tmp_path / "bernoulli" / "runs.jsonl").read_text()
+    sweep = ["sweep", "ch4-flock-30", "--set", "run.robots=4", "--set", "run.duration_s=2.0", "--set"]
+    sweep += ["radio.loss=0,0.1,0.3,0.5,0.7", "--set", "radio.latency_ms=0,50,200,500", "--seeds", "0"]
+    assert cli.main([*sweep, "--out", str(tmp_path / "bernoulli")]) == 0
+    assert (tmp_path / "bernoulli" / "runs.jsonl").read_text() == runs  # nothing was run again

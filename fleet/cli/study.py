@@ -1,4 +1,4 @@
-"""``fleet study sampled|robustness|naive-regime|chapter2|chapter3|rejoin --out DIR``: the studies of the
+"""``fleet study sampled|robustness|naive-regime|chapter2|chapter3|rejoin|envelope --out DIR``: the studies of the
 README (:mod:`fleet.lab.studies`), resumable like a sweep, printed as Markdown tables."""
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ DEFAULT_SEEDS = {
     "chapter2": [0, 1, 2, 3, 4],
     "chapter3": [0, 1, 2, 3, 4],
     "rejoin": [0, 1, 2, 3, 4],
+    "envelope": [0, 1, 2],
 }
 
 
@@ -42,6 +43,8 @@ def cmd_study(args: argparse.Namespace) -> int:
         text = markdown(studies.chapter3(args.out, **kw)["rows"])
     elif args.study == "rejoin":
         text = markdown(studies.rejoin(args.out, **kw)["rows"])
+    elif args.study == "envelope":
+        text = markdown(studies.envelope(args.out, **kw)["rows"])
     else:
         text = markdown(studies.naive_regime(args.out, **kw)["rows"])
     (args.out / "table.md").write_text(text + "\n")
@@ -57,7 +60,7 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--seeds",
         type=id_list,
-        help="seeds (default: sampled 0, robustness 0-4, naive-regime 0-2, chapter2 0-4, chapter3 0-4, rejoin 0-4)",
+        help="seeds (default: sampled 0, robustness 0-4, naive-regime 0-2, chapter2 0-4, chapter3 0-4, rejoin 0-4, envelope 0-2)",
     )
     p.add_argument("--jobs", type=int, default=1, help="parallel runs (default 1)")
     p.add_argument("--robots", type=int, help="robots per fleet run (default: the study's)")

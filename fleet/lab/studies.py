@@ -18,6 +18,8 @@ one command (``fleet study NAME``) over lockstep, seeded runs, so their tables a
   phases under radio loss and latency.
 * :func:`rejoin` (faults on a schedule): how long the flock takes to re-form after a
   partition of two halves and after a robot restarts.
+* :func:`envelope` (the impairment envelope): loss (Bernoulli and in bursts) against latency,
+  and which of the fleet's guarantees hold in each cell over every seed.
 """
 
 from __future__ import annotations
@@ -480,3 +482,87 @@ def rejoin(
     report = {"scenario": ref, "seeds": list(seeds), "rows": rows, "per_seed": {k: v for k, v in got.items()}}
     (out / "study.json").write_text(json.dumps(report, indent=1, default=str) + "\n")
     return report
+
+
+ENVELOPE_LOSS = (0, 0.1, 0.3, 0.5, 0.7)
+ENVELOPE_LATENCY_MS = (0, 50, 200, 500)
+ENVELOPE_BURSTS = {"radio.loss": (0.3, 0.7), "radio.latency_ms": (0, 200), "radio.burst_len": (3,)}  # mean burst length 3
+
+
+def guarantees(s: sc.Scenario, runs: Sequence[dict[str, Any]]) -> list[str]:
+    """The fleet's guarantees that hold in every one of ``runs``: ``contact`` (no robot-robot
+    or robot-target contact), ``r_c`` (simulators never closer than the barrier of (4.5)),
+    ``d_e`` (every robot within d_e of its simulator), ``flock`` (one radio-range component
+    at the end)."""
+    held = []
+    if all(r["collisions_robot_robot"] + r["collisions_robot_target"] == 0 for r in runs):
+        held.append("contact")
+    if all(r["min_simulator_distance_m"] >= s.flocking.r_c_m for r in runs):
+        held.append("r_c")
+    if all(r["max_tracking_error_m"] <= s.design.d_e_m for r in runs):
+        held.append("d_e")
+    if all(r["final_components"] == 1 for r in runs):
+        held.append("flock")
+    return held
+
+
+def envelope(
+    out: Path,
+    seeds: Sequence[int] = (0, 1, 2),
+    jobs: int = 1,
+    robots: int | None = None,
+    duration_s: float | None = None,
+    progress: Callable[[int, int, float], None] | None = None,
+    ref: str = "ch4-flock-30",
+) -> dict[str, Any]:
+    """The impairment envelope: a sweep of loss x latency (Bernoulli, in ``out/bernoulli``) and
+    of two losses x two latencies in bursts (``out/bursts``), the same runs as ``fleet sweep``
+    with those ``--set`` values (resumable). One row per cell: the worst over the seeds and the
+    :func:`guarantees` held in every seed."""
+    s = sc.load(ref)
+    base = _fleet_over(robots, duration_s)
+    fixed = [sw.Param(tuple(k.split(".")), (v,)) for k, v in _flat(base)]
+    grids = {
+        "bernoulli": {"radio.loss": ENVELOPE_LOSS, "radio.latency_ms": ENVELOPE_LATENCY_MS},
+        "bursts": ENVELOPE_BURSTS,
+    }
+    rows = []
+    for name, grid in grids.items():
+        params = fixed + [sw.Param(tuple(k.split(".")), tuple(v)) for k, v in grid.items()]
+        got = sw.sweep(ref, params, list(seeds), out / name, jobs=jobs, progress=progress)
+        cells: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
+        for r in got:
+            p = r["params"]
+            cells.setdefault((p["radio.loss"], p.get("radio.burst_len", 1), p["radio.latency_ms"]), []).append(r["summary"])
+        for (loss, burst, lat), runs in cells.items():
+            n = (robots or s.run.robots) * (duration_s or s.run.duration_s)
+            rows.append(
+                {
+                    "loss": f"{100 * loss:.0f} %",
+                    "bursts": "Bernoulli" if burst == 1 else f"L = {burst:g}",
+                    "latency (ms)": lat,
+                    "seeds": len(runs),
+                    "contacts": sum(r["collisions_robot_robot"] + r["collisions_robot_target"] for r in runs),
+                    "min simulator distance (m)": min(r["min_simulator_distance_m"] for r in runs),
+                    "min robot distance (m)": min(r["min_robot_distance_m"] for r in runs),
+                    "max tracking error (m)": max(r["max_tracking_error_m"] for r in runs),
+                    "final components": max(r["final_components"] for r in runs),
+                    "speed mismatch (m/s)": max(r["final_speed_mismatch_mps"] for r in runs),
+                    "neighbours forgotten per robot and s": max(r["radio_forgotten"] for r in runs) / n,
+                    "guarantees held": ", ".join(guarantees(s, runs)) or "none",
+                }
+            )
+    report = {"scenario": ref, "seeds": list(seeds), "rows": rows}
+    (out / "study.json").write_text(json.dumps(report, indent=1, default=str) + "\n")
+    return report
+
+
+def _flat(over: dict[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
+    """``{"run": {"robots": 10}}`` -> ``[("run.robots", 10)]``."""
+    out: list[tuple[str, Any]] = []
+    for k, v in over.items():
+        if isinstance(v, dict):
+            out += _flat(v, f"{prefix}{k}.")
+        else:
+            out.append((f"{prefix}{k}", v))
+    return out

@@ -242,18 +242,17 @@ def test_host_runs_ticks_and_reports_counts():
     s = load("ch4-flock-30").replace(run={"robots": 2, "duration_s": 0.1})  # 2 ticks
     bus, node = FakeBus(), EchoNode(0)
     host = Host(node, nodes.node_id("robot", 0), s, bus, clock="lockstep", stop=_Stop(), parent_pid=os.getppid())
-    bus.inbox = [
-        Received(keys.CLOCK_TICK, rm.Tick(1, False, 0.0, 1.0, ((m.SimState.TYPE, 0, -1, 1),)), None),
-        Received(keys.CLOCK_TICK, rm.Tick(0, False, 0.0, 1.0, ()), None),
-    ]
-    bus.inbox.reverse()  # tick 0 first; tick 1 waits for the sim below
+    bus.inbox = [Received(keys.CLOCK_TICK, rm.Tick(0, False, 0.0, 1.0, ()), None)]
+    tick1 = Received(keys.CLOCK_TICK, rm.Tick(1, False, 0.0, 1.0, ((m.SimState.TYPE, 0, -1, 1),)), None)
+    later = [[tick1], [Received("robot/0/sim", _sim(0, 0), 0)]]  # tick 1 waits for the sim
 
-    def poll(timeout_s):  # the coordinator: the final tick only after done(1)
+    def poll(timeout_s):  # the coordinator: tick k + 1 only after done(k), as the clock sends them
         out, bus.inbox = bus.inbox, []
-        if not out and any(isinstance(x, rm.Done) and x.tick == 1 for x, _ in bus.sent):
+        done = {x.tick for x, _ in bus.sent if isinstance(x, rm.Done)}
+        if not out and 1 in done:
             out = [Received(keys.CLOCK_TICK, rm.Tick(2, True, 0.0, 1.0, ()), None)]
-        elif not out and any(isinstance(x, rm.Done) and x.tick == 0 for x, _ in bus.sent):
-            out = [Received("robot/0/sim", _sim(0, 0), 0)]
+        elif not out and 0 in done and later:
+            out = later.pop(0)
         return out
 
     bus.poll = poll
@@ -269,3 +268,26 @@ def test_host_runs_ticks_and_reports_counts():
     assert stamps == {0, 1}
     report = [msg for msg, _ in bus.sent if isinstance(msg, rm.NodeReport)][0]
     assert report.ticks == 2 and math.isfinite(report.cpu_s)
+
+
+def test_a_member_that_finds_several_ticks_queued_runs_the_newest_only():
+    """A barrier member holds one tick at a time; several queued means the clock went on
+    without it (it hung and was dropped): it skips to the newest, as a hung process would."""
+    import os
+
+    from fleet.scenario import load
+
+    s = load("ch4-flock-30").replace(run={"robots": 2, "duration_s": 1.0})
+    bus, node = FakeBus(), EchoNode(0)
+    host = Host(node, nodes.node_id("robot", 0), s, bus, clock="lockstep", stop=_Stop(), parent_pid=os.getppid())
+    bus.inbox = [Received(keys.CLOCK_TICK, rm.Tick(k, False, 0.0, 1.0, ()), None) for k in (3, 4, 5)]
+
+    def poll(timeout_s):  # the final tick once the newest is done
+        out, bus.inbox = bus.inbox, []
+        if not out and any(isinstance(x, rm.Done) for x, _ in bus.sent):
+            out = [Received(keys.CLOCK_TICK, rm.Tick(6, True, 0.0, 1.0, ()), None)]
+        return out
+
+    bus.poll = poll
+    host.lockstep()
+    assert [d.tick for d, _ in bus.sent if isinstance(d, rm.Done)] == [5] and host.skipped == 2

@@ -134,6 +134,11 @@ def channel_run(s: sc.Scenario, seed: int = 0, duration_s: float = 30.0) -> Chan
 # ----------------------------------------------------------------------------- studies
 
 
+def _contacts(summary: dict[str, Any]) -> int:
+    """Robot-robot and robot-target contacts of one run."""
+    return summary["collisions_robot_robot"] + summary["collisions_robot_target"]
+
+
 def _fleet_over(robots: int | None, duration_s: float | None) -> dict[str, Any]:
     run: dict[str, Any] = {}
     if robots:
@@ -176,7 +181,7 @@ def sampled(
                 "seeds": len(runs),
                 "max tracking error (m)": worst,
                 "RMS tracking error (m)": max(r["rms_tracking_error_m"] for r in runs),
-                "contacts": sum(r["collisions_robot_robot"] + r["collisions_robot_target"] for r in runs),
+                "contacts": sum(_contacts(r) for r in runs),
                 "final components": max(r["final_components"] for r in runs),
                 "in the d_e tube": worst < d_e,
             }
@@ -220,7 +225,7 @@ def robustness(
                 "seeds": len(runs),
                 "max tracking error (m)": max(r["max_tracking_error_m"] for r in runs),
                 "RMS tracking error (m)": float(np.mean([r["rms_tracking_error_m"] for r in runs])),
-                "contacts": sum(r["collisions_robot_robot"] + r["collisions_robot_target"] for r in runs),
+                "contacts": sum(_contacts(r) for r in runs),
                 "min robot distance (m)": min(r["min_robot_distance_m"] for r in runs),
                 "final components": max(r["final_components"] for r in runs),
                 "speed mismatch (m/s)": max(r["final_speed_mismatch_mps"] for r in runs),
@@ -275,8 +280,8 @@ def naive_regime(
                 "body radius (m)": body,
                 "start box (m)": f"±{box:g}",
                 "seeds": len(runs),
-                "contacts": sum(r["collisions_robot_robot"] + r["collisions_robot_target"] for r in runs),
-                "runs with contact": sum(1 for r in runs if r["collisions_robot_robot"] + r["collisions_robot_target"]),
+                "contacts": sum(_contacts(r) for r in runs),
+                "runs with contact": sum(1 for r in runs if _contacts(r)),
                 "max tracking error (m)": max(r["max_tracking_error_m"] for r in runs),
                 "min robot distance (m)": min(r["min_robot_distance_m"] for r in runs),
             }
@@ -474,7 +479,7 @@ def rejoin(
                 "re-formed after, median (s)": float(np.median(ok)) if ok else math.nan,
                 "max (s)": max(ok) if ok else math.nan,
                 "never": len(t) - len(ok),
-                "contacts": sum(r["collisions_robot_robot"] + r["collisions_robot_target"] for r in runs),
+                "contacts": sum(_contacts(r) for r in runs),
                 "min robot distance (m)": min(r["min_robot_distance_m"] for r in runs),
                 "final components": max(r["final_components"] for r in runs),
             }
@@ -495,7 +500,7 @@ def guarantees(s: sc.Scenario, runs: Sequence[dict[str, Any]]) -> list[str]:
     ``d_e`` (every robot within d_e of its simulator), ``flock`` (one radio-range component
     at the end)."""
     held = []
-    if all(r["collisions_robot_robot"] + r["collisions_robot_target"] == 0 for r in runs):
+    if all(_contacts(r) == 0 for r in runs):
         held.append("contact")
     if all(r["min_simulator_distance_m"] >= s.flocking.r_c_m for r in runs):
         held.append("r_c")
@@ -542,7 +547,7 @@ def envelope(
                     "bursts": "Bernoulli" if burst == 1 else f"L = {burst:g}",
                     "latency (ms)": lat,
                     "seeds": len(runs),
-                    "contacts": sum(r["collisions_robot_robot"] + r["collisions_robot_target"] for r in runs),
+                    "contacts": sum(_contacts(r) for r in runs),
                     "min simulator distance (m)": min(r["min_simulator_distance_m"] for r in runs),
                     "min robot distance (m)": min(r["min_robot_distance_m"] for r in runs),
                     "max tracking error (m)": max(r["max_tracking_error_m"] for r in runs),

@@ -164,6 +164,28 @@ def test_live_impair_applies_at_its_tick_like_inproc_inject(tmp_path):
     assert summ["trajectory_sha256"] != _inproc_sha(5, 10.0)
 
 
+def test_live_faults_act_on_the_processes_like_the_same_faults_on_a_schedule(tmp_path):
+    """`fleet fault kill:robot-1 --at-s 1` then `restart:robot-1 --at-s 2` to a live lockstep
+    run: a SIGKILL, then a fresh process, and the trajectory of the same schedule in process."""
+    from fleet import cli
+    from fleet import scenario as sc
+    from fleet.runtime import inproc
+    from fleet.scenario import faults
+
+    with launched(tmp_path, "--robots", "4", "--duration-s", "4", "--no-record") as run:
+        run.info()
+        for spec, at in (("kill:robot-1", "1"), ("restart:robot-1", "2")):
+            assert cli.main(["fault", spec, "--at-s", at, "--run-dir", str(run.dir)]) == 0
+        assert run.wait() == 0, run.err()
+        summ = run.summary()
+        log = run.err()
+    assert "robot/1 died (killed by the fault schedule at tick 20, exit code -9)" in log
+    assert "robot/1 restarted for tick 40: a fresh process" in log and summ["processes_restarted"] == 1
+    s = sc.load("ch4-flock-30").replace(run={"robots": 4, "duration_s": 4.0})
+    s = s.replace(faults=[sc.to_dict(faults.parse(x)) for x in ("kill:robot-1@1s", "restart:robot-1@2s")])
+    assert summ["trajectory_sha256"] == inproc.run(s, 0)[0].sha256()
+
+
 def test_exec_spawned_children_give_the_same_run(tmp_path):
     with launched(tmp_path, "--robots", "2", "--duration-s", "2", "--no-record", env={"FLEET_SPAWN": "exec"}) as run:
         pids = run.child_pids()

@@ -131,7 +131,16 @@ class RobotNode:
 
     kind = "robot"
 
-    def __init__(self, s: Scenario, robot_id: int, seed: int, pose: tuple[float, float, float] | None = None):
+    def __init__(
+        self,
+        s: Scenario,
+        robot_id: int,
+        seed: int,
+        pose: tuple[float, float, float] | None = None,
+        restart_tick: int | None = None,
+    ):
+        """``pose``: where it stands (default: its start); ``restart_tick``: a process started
+        afresh at that tick (a restart, scheduled or live: it restarts there either way)."""
         self.s, self.id, self.seed = s, robot_id, seed
         self.name = f"robot/{robot_id}"
         x, y, th = pose if pose is not None else initial_poses(s, seed)[robot_id]
@@ -156,6 +165,9 @@ class RobotNode:
         self.neighbours: dict[int, _Neighbour] = {}
         self.target: m.TargetState | None = None
         self.faults = faults.schedule(s)
+        if restart_tick is not None and not self.faults.restarts(robot_id, restart_tick):  # a live restart
+            spec = f"restart:robot-{robot_id}@{restart_tick * s.run.tick_s:g}s"
+            self.faults = self.faults.plus(faults.Fault("restart", restart_tick, restart_tick + 1, robot_id), spec)
         self.subscriptions = (
             keys.ROBOT_SIM,
             keys.TARGET,
@@ -347,7 +359,9 @@ ORDER = 2  # robots tick after the target and the positioning service
 register(
     Kind(
         "robot",
-        build=lambda s, seed, index, ctx: RobotNode(s, index, seed, ctx.config.get("pose") if ctx else None),
+        build=lambda s, seed, index, ctx: RobotNode(
+            s, index, seed, ctx.config.get("pose") if ctx else None, ctx.config.get("restart_tick") if ctx else None
+        ),
         count=vehicle_count("robot"),
         node_id0=NODE_ID0,
         order=ORDER,

@@ -22,6 +22,7 @@ from fleet.runtime.progress import Progress
 from fleet.runtime.supervisor import SUPERVISE_S, Supervisor
 from fleet.runtime.transport import Bus
 from fleet.scenario import faults
+from fleet.wire.messages import FaultCommand
 from fleet.wire.runtime import Done, Tick
 
 STALL_S = 120.0  # lockstep: no tick completed for this long means something is wrong: stop
@@ -123,6 +124,13 @@ class ClockDriver:
                     if ls is not None:
                         ls.members.add(c.nid)
                     say(f"\n{c.name} resumed at tick {k} (SIGCONT): back in the barrier")
+
+    def live_faults(self, k: int, controls: Any) -> None:
+        """Live faults (``fleet fault``) forwarded for tick ``k`` join the schedule the
+        processes' faults are carried out from, as each node adds them to its own."""
+        for msg in controls:
+            if isinstance(msg, FaultCommand) and (live := faults.from_command(msg, k, self.s)) is not None:
+                self.faults = self.faults.plus(*live)
 
     def thaw(self) -> None:
         """The run is over: resume every frozen process, so that it finishes and exits."""
@@ -260,6 +268,7 @@ class ClockDriver:
                     if step.tick.final:
                         out.t_end = time.monotonic()
                     else:
+                        self.live_faults(step.tick.tick, step.controls)
                         self.process_faults(step.tick.tick, ls)
                     self.publish_step(step)
                     tick_out = time.monotonic()
@@ -318,6 +327,7 @@ class ClockDriver:
                 queued.remove(q)
                 self.bus.publish(q[1], -1)  # delivered at each node's next tick
                 out.forwarded.append((max(k_now + 1, 0), q[1]))
+                self.live_faults(max(k_now + 1, 0), [q[1]])
                 say(f"\nforwarded {type(q[1]).__name__} at about tick {max(k_now + 1, 0)}: {q[1]}")
             barrier = [c for c in sup.children if c.in_barrier and not c.crashed]
             if all(c.finished for c in barrier):

@@ -377,6 +377,7 @@ def host_main(run_dir: Path, kind: str, index: int, parent_pid: int, s: Any = No
     cfg = json.loads((run_dir / "run.json").read_text())
     if restart:
         cfg["pose"] = tuple(float(v) for v in restart["pose"])  # where the vehicle stands (nodes.RunContext)
+        cfg["restart_tick"] = int(restart["tick"])  # and the tick it starts afresh at
 
     # Zenoh's runtimes on one worker thread (default: 9 threads): a node has one link and a
     # few samples a tick; fewer threads cut ~15 % of a robot's CPU. ZENOH_RUNTIME overrides.

@@ -179,7 +179,7 @@ class ClockDriver:
 
     def hung(self, ls: Lockstep, since_s: float) -> list[Any]:
         """Lockstep: drop the members that have not reported the tick in flight for
-        ``run.hang_timeout_s`` since it went out (``since_s``); the steps that follows."""
+        ``run.hang_timeout_s`` since it went out (``since_s``); the steps that follow."""
         timeout = self.s.run.hang_timeout_s
         if ls.finished or time.monotonic() - since_s <= timeout:
             return []
@@ -198,8 +198,9 @@ class ClockDriver:
         return steps
 
     def back(self, ls: Lockstep, d: Done) -> Any:
-        """Lockstep: a Done from a member dropped as hung (not frozen on purpose): it runs the
-        ticks it missed back to back, and is taken back once it reports the tick in flight."""
+        """Lockstep: a Done from a member dropped as hung (not frozen on purpose). Back, it
+        skips the ticks it missed (:meth:`fleet.runtime.host.Host.lockstep`) and is taken
+        back once it reports the tick in flight."""
         c = self.sup.by_nid.get(d.node)
         if d.final or c is None or not c.hung or c.frozen or c.crashed or d.node in ls.members:
             return None

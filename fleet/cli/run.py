@@ -140,7 +140,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         return _run_inproc(s, args)
     if not args.no_record:
         check_recording(args)  # before anything is created
-    return launcher.main(s, args, extra_kinds=() if args.no_record else (recorder_node.KIND,))
+    return launcher.main(s, args, extra_kinds=() if args.no_record else (recorder_node.KIND,), linger=True)
 
 
 def _run_inproc(s: sc.Scenario, args: argparse.Namespace) -> int:

@@ -259,11 +259,14 @@ def spawn_method() -> str:
 
 class Signals:
     """SIGINT/SIGTERM while a run goes on: the first asks it to stop (``interrupted``), the
-    second SIGKILLs the children at once (``kill_now``); restored on exit."""
+    second SIGKILLs the children at once (``kill_now``); restored on exit, unless ``linger``
+    (a command line that exits right after its run): then a signal after the run, when there
+    is nothing left to stop, is ignored rather than killing the process as it exits."""
 
     def __init__(self, children: Callable[[], list[Child]]):
         self.children = children
         self.count = 0
+        self.linger = False
 
     @property
     def interrupted(self) -> bool:
@@ -281,7 +284,7 @@ class Signals:
             yield self
         finally:
             for sig, h in old.items():
-                signal.signal(sig, h)
+                signal.signal(sig, signal.SIG_IGN if self.linger else h)
 
 
 def quiet_logging() -> None:

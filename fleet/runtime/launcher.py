@@ -307,9 +307,10 @@ def tls_args(args: argparse.Namespace) -> tuple[Any, Any, Any]:
     return cert, key, ca
 
 
-def main(s: Any, args: argparse.Namespace, extra_kinds: tuple[str, ...] = ()) -> int:
+def main(s: Any, args: argparse.Namespace, extra_kinds: tuple[str, ...] = (), linger: bool = False) -> int:
     """``fleet run`` with ``--transport zenoh``: run the scenario, print the summary; the
-    exit code (0, also when stopped by a signal; 1 if the run stalled)."""
+    exit code (0, also when stopped by a signal; 1 if the run stalled). ``linger``: the
+    caller exits right after, so SIGINT/SIGTERM stay ignored once the run is over."""
     if args.robot_ids is not None:  # the router side of a split run: the other robots are remote
         multihost.check_ids(args.robot_ids, s.run.robots, f"scenario {s.name}")
     if args.rate is not None and not args.rate > 0:
@@ -320,4 +321,6 @@ def main(s: Any, args: argparse.Namespace, extra_kinds: tuple[str, ...] = ()) ->
     if getattr(args, "no_access_control", False) and args.listen:
         raise RunError("--no-access-control is for runs on this host only: a --listen run keeps access control on")
     quiet_logging()
-    return Launcher(s, args, extra_kinds).execute()
+    la = Launcher(s, args, extra_kinds)
+    la.sup.signals.linger = linger
+    return la.execute()

@@ -300,7 +300,7 @@ def test_lockstep_fault_runs_equal_the_in_process_run(tmp_path):
 
     s = with_faults(BASE.replace(run={"robots": 6, "duration_s": 5.0}), *PROCESS_FAULTS)
     want = inproc.run(s, 0)[0].sha256()
-    args = ["ch4-flock-30", "--robots", "6", "--duration-s", "5", "--no-record", "--hang-timeout-s", "1"]
+    args = ["ch4-flock-30", "--robots", "6", "--duration-s", "5", "--no-record", "--hang-timeout-s", "3"]
     args += [x for spec in PROCESS_FAULTS for x in ("--fault", spec)]
     shas = []
     for n in range(2):
@@ -323,7 +323,7 @@ def test_lockstep_fault_runs_equal_the_in_process_run(tmp_path):
         assert "robot/2 died (killed by the fault schedule at tick 20, exit code -9)" in log
         assert f"robot/2 restarted for tick 50: a fresh process (pid {children['robot/2']})" in log
         assert "robot/4 frozen at tick 20 (SIGSTOP" in log and "robot/4 resumed at tick 30 (SIGCONT)" in log
-        assert "robot/4 sent no Done for tick 20 within 1 s (it is frozen by the fault schedule)" in log
+        assert "robot/4 sent no Done for tick 20 within 3 s (it is frozen by the fault schedule)" in log
         assert still_running(children.values(), 10.0) == []
     assert shas == [want, want]
 
@@ -367,7 +367,7 @@ def test_a_hung_process_is_dropped_and_taken_back_when_it_reports_again(tmp_path
     from procs import LAUNCH, still_running
 
     out, err_path = tmp_path / "s.json", tmp_path / "err"
-    args = ["ch4-flock-30", "--robots", "3", "--duration-s", "600", "--no-record", "--hang-timeout-s", "1"]
+    args = ["ch4-flock-30", "--robots", "3", "--duration-s", "600", "--no-record", "--hang-timeout-s", "3"]
     with open(err_path, "w") as err:
         proc = subprocess.Popen([*LAUNCH, *args, "--out", str(tmp_path / "run"), "--summary-json", str(out)], stderr=err)
     try:

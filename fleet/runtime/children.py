@@ -153,11 +153,16 @@ def kill_now(children: list[Child]) -> None:
             c.popen.kill()
 
 
+def _stat(pid: int | str) -> list[str]:
+    """The fields of ``/proc/<pid>/stat`` after the command name (field 3 on is index 0 on)."""
+    with open(f"/proc/{pid}/stat") as f:
+        return f.read().rsplit(")", 1)[1].split()
+
+
 def cpu_s(pid: int) -> float:
     """CPU seconds process ``pid`` has used (NaN where /proc does not say)."""
     try:
-        with open(f"/proc/{pid}/stat") as f:
-            fields = f.read().rsplit(")", 1)[1].split()
+        fields = _stat(pid)
         return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
     except (OSError, ValueError, IndexError):
         return float("nan")
@@ -233,8 +238,7 @@ def zenoh_threads() -> bool:
 def process_age_s() -> float:
     """Seconds since this process started (0 where /proc does not say)."""
     try:
-        with open("/proc/self/stat") as f:
-            start_ticks = int(f.read().rsplit(")", 1)[1].split()[19])
+        start_ticks = int(_stat("self")[19])
         with open("/proc/uptime") as f:
             uptime_s = float(f.read().split()[0])
         return max(0.0, uptime_s - start_ticks / os.sysconf("SC_CLK_TCK"))

@@ -51,8 +51,8 @@ class ClockDriver:
         progress: Progress,
         out: Outcome,
         truth_tick: dict[int, int],
-        respawn: Callable[[Child, dict[str, Any]], None] | None = None,
-        pose_of: Callable[[int], tuple[float, float, float]] | None = None,
+        respawn: Callable[[Child, dict[str, Any]], None],
+        pose_of: Callable[[int], tuple[float, float, float]],
     ):
         """``pump(timeout_s)`` handles what the bus delivers and returns ``Done`` reports and
         vanished children; ``requests`` are the control messages from tools it has queued
@@ -156,8 +156,6 @@ class ClockDriver:
 
     def _restart(self, c: Child, k: int, ls: Lockstep | None) -> None:
         """A fresh process for ``c`` whose first tick is ``k``, standing at its newest true pose."""
-        if self.respawn is None or self.pose_of is None:
-            return
         # the old token must be gone (the new one has the same name), and (lockstep) the truth
         # it published last collected: the pose at its kill, where it has stood since
         last = c.killed_at if ls is not None else 0

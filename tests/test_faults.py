@@ -417,3 +417,17 @@ def test_impairment_envelope_small():
     assert worst["min_simulator_distance_m"] < f.r_c_m
     assert worst["collisions_robot_robot"] >= 1
     assert worst["radio_forgotten"] > 100 * clean["radio_forgotten"]
+
+
+def test_a_receiver_that_skipped_ticks_keeps_its_area_for_them():
+    """A hung robot process skips the ticks it missed; the area of the tick it runs next is
+    the one it stood in (not 'every cell', which would have it wait for states it never
+    subscribed to)."""
+    from fleet.sim.receiver import Receiver
+
+    rx = Receiver(BASE.radio, TICK_S, 0, 0, 1.0, 2.0)
+    for k in range(20):
+        rx.follow(k, 1.0, 2.0)
+    area = rx.area_for(20)
+    rx.follow(29, 1.0, 2.0)  # ticks 21-28 skipped
+    assert area is not None and rx.area_for(29) == area and rx.area_for(30) == area

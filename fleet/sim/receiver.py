@@ -57,6 +57,8 @@ class Receiver:
         if self._listen is None or self.area is None:
             return
         rs = self.spec
+        if k not in self._listen and (stood := self.area_for(k)) is not None:
+            self._listen[k] = stood  # tick k followed skipped ones: keep the area they had past the pruning
         self.area = cells.follow(self.area, x, y, self.params.range_m, rs.cell_margin_m, rs.cell_m)
         self._listen[k + 1] = self.area.cells
         for old in [j for j in self._listen if j <= k + 1 - AREA_KEEP_TICKS]:

@@ -16,14 +16,16 @@ radio delivered; ground truth leaves the node only on the ``truth`` emulation to
 from __future__ import annotations
 
 import math
+from array import array
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from fleet.control import guidance, inner, kanayama
+from fleet.control.l1 import L1State
 from fleet.control.unicycle import arc, wrap
-from fleet.nodes import Kind, Tool, register, vehicle_count
+from fleet.nodes import Kind, Tool, onboard, register, vehicle_count
 from fleet.scenario import ChannelSpec, Scenario, faults
 from fleet.sim import cells, estimation, streams
 from fleet.sim.plant import Channel, Disturbance, Plant, PlantState
@@ -116,6 +118,9 @@ def inner_loops(s: Scenario, plant_nominal: tuple[ChannelSpec, ChannelSpec]) -> 
     return inner.build(s, plant_nominal, s.h)
 
 
+_REST = L1State()  # the channel states the compiled loop carries for an ideal inner loop (unused)
+
+
 @dataclass
 class _Neighbour:
     t: float
@@ -156,6 +161,10 @@ class RobotNode:
         # the robot is deployed at a surveyed pose: estimate and simulator start there (4.2)
         self.est = estimation.init(0.0, x, y, th, self.est_p)
         self.sim = (x, y, th)
+        # the onboard loop compiled (fleet/nodes/_onboard.c), where the configuration is its own
+        self.kernel = onboard.params(s, self.plant, self.ctrl_v, self.ctrl_w, self.est_p)
+        if self.kernel is not None:
+            self.odo_out = array("d", bytes(8 * len(estimation.Odo._fields) * s.run.substeps))
         self.v_s = self.w_s = self.v_c = self.w_c = self.u_v = self.u_w = 0.0
         self.n_neighbours = self.n_stale = 0
         self.stale_after_s = m.STALE_PERIODS * s.radio.period_s  # a neighbour's state this old is stale
@@ -232,12 +241,7 @@ class RobotNode:
         else:  # nothing heard yet: assume the declared start
             x0, y0 = s.target.start_xy_m
             tg = (x0, y0, 0.0, 0.0, 0.0, s.target.speed_mps, s.target.heading_rad)
-        every = s.run.guidance_every
-        for j in range(s.run.substeps):
-            t = t0 + j * self.h
-            if j % every == 0:
-                self._guide(t, nb, tg)
-            self._step(t)
+        self._steps(t0, nb, tg)
         self.rx.follow(k, self.truth.x, self.truth.y)
         out: list[m.Message] = []
         k1 = k + 1
@@ -314,6 +318,46 @@ class RobotNode:
         self.est = estimation.propagate(e, 0.5 * (tr.v + nt.v), 0.5 * (tr.w + nt.w), h, self.est_p)
         if not self.cascade:
             self.sim = (self.est.x, self.est.y, self.est.th)
+
+    def _steps(self, t0: float, nb: list[tuple[float, ...]], tg: tuple[float, ...]) -> None:
+        """The tick's onboard steps from ``t0``: the flocking law every ``guidance_every``
+        steps, then the outer and inner loops, the plant and the odometry (compiled where
+        the configuration is the kernel's: the same bits, :mod:`fleet.nodes.onboard`).
+        ``nb``: the neighbours' simulators ``(x, y, vx, vy, t)``; ``tg``: the target's
+        ``(x, y, vx, vy, t, speed, heading)``."""
+        if self.kernel is not None:
+            self._steps_compiled(t0, nb, tg)
+            return
+        every = self.s.run.guidance_every
+        for j in range(self.s.run.substeps):
+            t = t0 + j * self.h
+            if j % every == 0:
+                self._guide(t, nb, tg)
+            self._step(t)
+
+    def _steps_compiled(self, t0: float, nb: list[tuple[float, ...]], tg: tuple[float, ...]) -> None:
+        e, cv, cw = self.est, self.cs_v or _REST, self.cs_w or _REST
+        st = array("d", (t0, *tg, *self.sim, self.v_s, self.w_s, self.v_c, self.w_c, self.u_v, self.u_w, *self.truth))
+        st.extend((*cv, *cw, e.t, e.x, e.y, e.th, e.ox, e.oy, e.oth, e.cx, e.cy, e.cth, e.cc, e.cs, *e.p))
+        neighbours = array("d", [v for n in nb for v in n])
+        kernel, params = self.kernel  # type: ignore[misc]
+        kernel.tick(params, st, neighbours, self.odo_out)
+        v = st.tolist()
+        self.sim = (v[8], v[9], v[10])
+        self.v_s, self.w_s, self.v_c, self.w_c, self.u_v, self.u_w = v[11:17]
+        self.truth = PlantState(*v[17:24])
+        if self.cs_v is not None:
+            self.cs_v, self.cs_w = L1State(*v[24:28]), L1State(*v[28:32])
+        # the odometry history as estimation.propagate keeps it: one record per step, the
+        # oldest dropped once it is older than history_s
+        hist, first, keep, o = list(e.history), 0, self.est_p.history_s, self.odo_out.tolist()
+        n = len(estimation.Odo._fields)
+        for j in range(0, len(o), n):
+            rec = estimation.Odo(*o[j : j + n])
+            hist.append(rec)
+            if hist[first].t < rec.t - keep:
+                first += 1
+        self.est = estimation.EstState(*v[32:44], tuple(v[44:50]), tuple(hist[first:]), e.last_fix_t, e.rejected)
 
     def _restart(self, k: int) -> None:
         """A fresh process at tick ``k`` (``restart`` fault): estimate and simulator start at

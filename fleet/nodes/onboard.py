@@ -1,0 +1,91 @@
+"""The robot's onboard loop, compiled: :mod:`fleet.nodes._onboard` (C, ``_onboard.c``).
+
+One call runs a tick's onboard steps (guidance (4.3), outer loop (4.9), simulator (4.2), L1
+inner loop (4.12)-(4.14), plant (4.1), odometry) with the same arithmetic, operation for
+operation, as the Python functions of :meth:`fleet.nodes.robot.RobotNode._step` and
+``_guide``: a run gives the same bits either way (``tests/test_onboard.py``). It covers the
+built-in configuration (guidance law ``li2013``, inner loop ``l1`` or ``ideal``, either
+estimator); any other (a plug-in's law, PI, piecewise L1, a sampled or sensed loop) runs the
+Python loop. So does every robot when the extension was not built (no C compiler at install)
+or when ``FLEET_ONBOARD=python`` asks for it (``FLEET_ONBOARD=c`` makes a missing extension
+an error instead).
+"""
+
+from __future__ import annotations
+
+import os
+from array import array
+from types import ModuleType
+from typing import Any
+
+from fleet.control.l1 import L1Channel
+from fleet.sim.estimation import Odo
+
+ENV = "FLEET_ONBOARD"
+# the state array's fields, as :meth:`fleet.nodes.robot.RobotNode._steps_compiled` packs them
+STATE = (
+    "t0", "tg_x", "tg_y", "tg_vx", "tg_vy", "tg_t", "tg_speed", "tg_heading",
+    "sx", "sy", "sth", "v_s", "w_s", "v_c", "w_c", "u_v", "u_w",
+    "x", "y", "theta", "v", "w", "ua_v", "ua_w",
+    "lv_vhat", "lv_sigma", "lv_u", "lv_v", "lw_vhat", "lw_sigma", "lw_u", "lw_v",
+    "e_t", "e_x", "e_y", "e_th", "e_ox", "e_oy", "e_oth", "e_cx", "e_cy", "e_cth", "e_cc", "e_cs",
+    "p_xx", "p_xy", "p_xt", "p_yy", "p_yt", "p_tt",
+)  # fmt: skip
+
+
+def kernel() -> ModuleType | None:
+    """The compiled module, or ``None`` when robots run the Python loop."""
+    choice = os.environ.get(ENV, "auto")
+    if choice not in ("auto", "c", "python"):
+        raise ValueError(f"{ENV}={choice!r}: expected auto, c or python")
+    if choice == "python":
+        return None
+    try:
+        from fleet.nodes import _onboard
+    except ImportError:
+        if choice == "c":
+            raise ValueError(f"{ENV}=c but the compiled onboard loop is not built (reinstall with a C compiler)") from None
+        return None
+    if tuple(_onboard.STATE) != STATE or tuple(_onboard.ODO) != Odo._fields:
+        raise AssertionError("the compiled onboard loop's layout differs from fleet/nodes/onboard.py: rebuild it")
+    return _onboard
+
+
+def _l1(c: L1Channel) -> list[float]:
+    return [*c.phi, *c.gam, c.c_decay, c.params.sigma_bound]
+
+
+def _channel(c: Any) -> list[float]:
+    d = c.disturbance
+    alpha, rest, ah = c._decay
+    lag = [c.lag_s, c.gain_change_at_s, c.gain_factor]
+    return [c.a, c.b, c.limit, d.state_gain, d.offset, d.freq_rps, d.phase_rad, *lag, alpha, rest, ah]
+
+
+def params(s: Any, plant: Any, ctrl_v: Any, ctrl_w: Any, est_p: Any) -> tuple[ModuleType, array] | None:
+    """The kernel and its parameter array for one robot, or ``None`` if its configuration is
+    not the kernel's (or the kernel is not in use)."""
+    k = kernel()
+    if k is None or s.flocking.law != "li2013":
+        return None
+    if ctrl_v is None and ctrl_w is None:
+        inner_l1 = 0.0
+        lv = lw = [0.0] * 10
+    elif type(ctrl_v) is L1Channel and type(ctrl_w) is L1Channel:
+        inner_l1 = 1.0
+        lv, lw = _l1(ctrl_v), _l1(ctrl_w)
+    else:
+        return None
+    f, o, e = s.flocking, s.outer, est_p
+    values = [
+        float(f.cascade), inner_l1, float(e.kalman), s.h, float(s.run.substeps), float(s.run.guidance_every),
+        f.k_v, f.k_omega, f.k_1, f.k_2, f.r_c_m, f.r_d_m, f.r_i_m, f.h, f.R_c_m, f.R_d_m,
+        f.speed_min_mps, f.speed_max_mps, f.turn_rate_max_rps, f.stop_margin_m,
+        o.k_x, o.k_y, o.k_theta,
+        *lv, *lw, *_channel(plant.v), *_channel(plant.w),
+        e.odo_speed_scale, e.odo_turn_scale, e.odo_turn_bias_rps,
+        e.q_dist, e.q_turn, e.q_drift, e.q_walk_pos, e.q_walk_th,
+    ]  # fmt: skip
+    if len(values) != len(k.PARAMS):  # the C layout and this list are kept together by hand
+        raise AssertionError(f"onboard kernel: {len(values)} parameters for {len(k.PARAMS)} fields")
+    return k, array("d", values)

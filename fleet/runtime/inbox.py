@@ -42,6 +42,7 @@ class Inbox:
         self._wants_cache: dict[str, bool] = {}
         self._topic_cache: dict[tuple[int, int], str] = {}
         self._wanted_cache: dict[Any, list[tuple[str, int]]] = {}
+        self._record_topic: dict[tuple[int, int], str | None] = {}  # (type, id) -> its topic, if wanted
         self._area_ids: dict[frozenset[Any], frozenset[int]] = {}  # area -> its cell ids
         self.bins: dict[int, dict[str, list[Any]]] = {}  # stamp -> topic -> messages, in arrival order
         self.initial = [msg for msg in nodes.initial_inbox(s) if self.wants(m.topic_of(msg))]
@@ -109,8 +110,13 @@ class Inbox:
                     self._area_ids.clear()
                 ids = self._area_ids[area] = frozenset(cell_id(c) for c in area)
             counts: Counter[str] = Counter()
+            topics = self._record_topic
             for typ, rid, cell, c in manifest:
-                if (ids is None or cell < 0 or cell in ids) and self.wants(topic := self.topic(typ, rid)):
+                topic = topics.get((typ, rid), "")
+                if topic == "":
+                    t = self.topic(typ, rid)
+                    topic = topics[(typ, rid)] = t if self.wants(t) else None
+                if topic is not None and (ids is None or cell < 0 or cell in ids):
                     counts[topic] += c
             w = list(counts.items())
             if len(self._wanted_cache) > WANTED_CACHE_MAX:

@@ -59,6 +59,11 @@ class RunLimits:
 
 
 _RECORD_KINDS: dict[int, tuple[bool, bool]] = {}  # type id -> (keyed by an id, by a node id)
+# manifest records found good, per run: every tick's manifest lists every node's output, and
+# most records are the same from one tick to the next (a node's tick of every robot checks
+# them all); emptied beyond GOOD_MAX
+_GOOD: dict[RunLimits, set[tuple[int, int, int, int]]] = {}
+GOOD_MAX = 1 << 16
 
 
 def _record_ok(lim: RunLimits, rec: tuple[int, int, int, int]) -> bool:
@@ -130,9 +135,14 @@ def check(msg: Any, lim: RunLimits) -> str | None:
         if recs is not None:
             if len(recs) > MAX_RECORDS:
                 return f"{len(recs)} manifest records"
+            good = _GOOD.get(lim)
+            if good is None or len(good) > GOOD_MAX:
+                good = _GOOD[lim] = set()
             for rec in recs:
-                if not _record_ok(lim, rec):
-                    return f"manifest record {rec}"
+                if rec not in good:
+                    if not _record_ok(lim, rec):
+                        return f"manifest record {rec}"
+                    good.add(rec)
     if p.hist and any(b < 0 or c < 0 for b, c in msg.latency_hist_ms):
         return "a negative latency bin or count"
     for name in p.tuples:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import operator
 import struct
 import typing
 from dataclasses import dataclass
@@ -57,7 +58,19 @@ def register(cls: type) -> type:
 def topic_of(msg: Any) -> str:
     """The topic a message is published on."""
     t = msg.TOPIC
-    return t.format(robot_id=msg.robot_id) if "{" in t else t
+    if "{" not in t:
+        return t
+    key = (t, msg.robot_id)
+    got = _TOPICS.get(key)
+    if got is None:
+        if len(_TOPICS) > TOPICS_CACHE_MAX:
+            _TOPICS.clear()
+        got = _TOPICS[key] = t.format(robot_id=msg.robot_id)
+    return got
+
+
+_TOPICS: dict[tuple[str, int], str] = {}  # (template, robot id) -> topic: on every sample's path
+TOPICS_CACHE_MAX = 1 << 14
 
 
 def type_of(topic: str) -> type:
@@ -77,6 +90,7 @@ def check_sender(topic: str, msg: Any) -> bool:
 
 
 _CODE = {float: "d", int: "q", bool: "?"}
+TAILS_CACHE_MAX = 64  # variable-length fields kept per message type (see _Codec.tails)
 
 
 class _Codec:
@@ -101,41 +115,65 @@ class _Codec:
         self.head = struct.Struct("<BB" + "".join(scal) + ("I" if self.tail else ""))
         self.float_idx = [i for i, n in enumerate(fields[: len(scal)]) if hints[n] is float]
         self.rec_float_idx = [i for i, t in enumerate(self.rec_types) if t is float] if self.tail else []
+        # on every sample's path, so in C where it can be: the fields read at once, the float
+        # fields picked at once, and a decoded message filled in without the frozen
+        # dataclass's per-field __setattr__ (a class with a __post_init__ or slots gets __init__)
+        self.values = operator.attrgetter(*fields) if len(fields) > 1 else (lambda msg: (getattr(msg, fields[0]),))
+        idx = self.float_idx
+        self.floats = operator.itemgetter(*idx) if len(idx) > 1 else (lambda v: tuple(v[i] for i in idx))
+        self.plain = not hasattr(cls, "__post_init__") and "__slots__" not in cls.__dict__
+        # variable-length fields decoded lately, by their bytes: a lockstep tick's manifest
+        # (hundreds of records, every node decodes it every tick) is the same for many ticks,
+        # and one tuple for all of them also makes the receivers' caches keyed on it hit
+        self.tails: dict[bytes, tuple[Any, ...]] = {}
 
     def encode(self, msg: Any) -> bytes:
-        vals = [getattr(msg, n) for n in self.names]
+        vals = self.values(msg)
         if self.tail is None:
             return self.head.pack(VERSION, self.cls.TYPE, *vals)
-        recs = vals.pop()
-        return self.head.pack(VERSION, self.cls.TYPE, *vals, len(recs)) + b"".join(self.rec.pack(*r) for r in recs)
+        recs = vals[-1]
+        return self.head.pack(VERSION, self.cls.TYPE, *vals[:-1], len(recs)) + b"".join(self.rec.pack(*r) for r in recs)
+
+    def _make(self, vals: tuple[Any, ...]) -> Any:
+        if not self.plain:
+            return self.cls(*vals)
+        msg = object.__new__(self.cls)
+        msg.__dict__.update(zip(self.names, vals))
+        return msg
 
     def decode(self, data: bytes) -> Any:
         n = self.head.size
         if len(data) < n:
             raise DecodeError(f"{self.cls.__name__}: {len(data)} bytes, need at least {n}")
         try:
-            vals = list(self.head.unpack_from(data))
+            vals = self.head.unpack_from(data)
         except struct.error as exc:
             raise DecodeError(str(exc)) from None
         if vals[0] != VERSION or vals[1] != self.cls.TYPE:
             raise DecodeError(f"{self.cls.__name__}: version/type {vals[0]}/{vals[1]}, expected {VERSION}/{self.cls.TYPE}")
         vals = vals[2:]
-        for i in self.float_idx:
-            if not math.isfinite(vals[i]):
-                raise DecodeError(f"{self.cls.__name__}.{self.names[i]} is not finite")
+        if self.float_idx and not all(map(math.isfinite, self.floats(vals))):
+            i = next(i for i in self.float_idx if not math.isfinite(vals[i]))
+            raise DecodeError(f"{self.cls.__name__}.{self.names[i]} is not finite")
         if self.tail is None:
             if len(data) != n:
                 raise DecodeError(f"{self.cls.__name__}: {len(data)} bytes, expected {n}")
-            return self.cls(*vals)
-        count = vals.pop()
+            return self._make(vals)
+        count = vals[-1]
         if len(data) != n + count * self.rec.size:
             raise DecodeError(f"{self.cls.__name__}: length does not match {count} records")
-        recs = tuple(self.rec.iter_unpack(data[n:])) if count else ()
-        for r in recs:
-            for i in self.rec_float_idx:
-                if not math.isfinite(r[i]):
-                    raise DecodeError(f"{self.cls.__name__}.{self.tail} holds a non-finite number")
-        return self.cls(*vals, recs)
+        tail = data[n:]
+        recs = self.tails.get(tail)
+        if recs is None:
+            recs = tuple(self.rec.iter_unpack(tail)) if count else ()
+            for r in recs:
+                for i in self.rec_float_idx:
+                    if not math.isfinite(r[i]):
+                        raise DecodeError(f"{self.cls.__name__}.{self.tail} holds a non-finite number")
+            if len(self.tails) >= TAILS_CACHE_MAX:
+                self.tails.clear()
+            self.tails[tail] = recs
+        return self._make((*vals[:-1], recs))
 
 
 @register

@@ -19,6 +19,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from fleet import scenario as sc
+from fleet.control.baselines import PIState
 from fleet.control.l1 import L1State
 from fleet.nodes import onboard
 from fleet.nodes.robot import RobotNode
@@ -67,6 +68,8 @@ CONFIGS = {
     "no-cascade": {"flocking": {"cascade": False}},
     "ideal": {"inner": {"kind": "ideal"}},
     "kalman": {"positioning": {"filter": {"kind": "kalman"}}},
+    "pi": {"inner": {"kind": "pi"}},
+    "proportional": {"inner": {"kind": "proportional"}},
     "lag+gain": {
         "plant": {"v": {"lag_s": 0.08, "gain_change_at_s": 1.0, "gain_factor": 0.5}, "w": {"lag_s": 0.03}},
         "run": {"guidance_every": 3},
@@ -123,8 +126,10 @@ def test_one_tick_equals_the_python_loop(config, truth, vw, sim, est, l1, nb, ta
         n.truth = PlantState(x, y, th, vw[0], vw[1], vw[2], vw[3])
         n.sim = (sim[0] + x, sim[1] + y, sim[2])
         n.est = estimation.init(t0, est[0] * 0.1 + x, est[1] * 0.1 + y, est[2] * 0.1 + th, n.est_p)
-        if n.cs_v is not None:
+        if isinstance(n.cs_v, L1State):
             n.cs_v, n.cs_w = L1State(*l1[:4]), L1State(*l1[4:])
+        elif isinstance(n.cs_v, PIState):
+            n.cs_v, n.cs_w = PIState(l1[0]), PIState(l1[4])
         for _ in range(3):  # two ticks in a row: the second starts from the first's state
             n._steps(t0, rel, tg)
     py, c = (_state(n) for n in nodes)
@@ -143,6 +148,7 @@ def test_one_tick_equals_the_python_loop(config, truth, vw, sim, est, l1, nb, ta
         ("testbed", {}),
         ("ch4-flock-30", {"run": {"duration_s": 4.0, "robots": 12}, "flocking": {"cascade": False}}),
         ("ch4-turn-20", {"run": {"duration_s": 6.0}, "inner": {"kind": "ideal"}}),
+        ("ch4-naive-30", {"run": {"duration_s": 6.0}}),
     ],
 )
 def test_a_run_has_the_same_trajectory_either_way(name, over, monkeypatch):
@@ -156,7 +162,10 @@ def test_a_run_has_the_same_trajectory_either_way(name, over, monkeypatch):
 def test_other_configurations_run_the_python_loop(monkeypatch):
     monkeypatch.setenv(onboard.ENV, "auto")
     s = sc.load("ch4-flock-30")
-    assert RobotNode(s.replace(inner={"kind": "pi"}), 0, 0).kernel is None
+    assert RobotNode(s.replace(inner={"kind": "l1-piecewise", "period_s": 0.01}), 0, 0).kernel is None
+    assert RobotNode(s.replace(inner={"kind": "pi", "period_s": 0.01}), 0, 0).kernel is None  # sampled
+    assert RobotNode(s.replace(inner={"kind": "pi", "sense_period_s": 0.01}), 0, 0).kernel is None  # sensed
+    assert RobotNode(s.replace(inner={"kind": "pi"}), 0, 0).kernel is not None
     monkeypatch.setenv(onboard.ENV, "python")
     assert RobotNode(s, 0, 0).kernel is None
 

@@ -5,7 +5,8 @@
  *   guidance (4.3)-(4.6)   fleet/control/simulator.py, potentials.py
  *   outer loop (4.7),(4.9) fleet/control/kanayama.py
  *   simulator (4.2)        fleet/control/unicycle.py arc
- *   L1 inner loop (4.12)-(4.14)  fleet/control/l1.py L1Channel.step
+ *   L1 inner loop (4.12)-(4.14)  fleet/control/l1.py L1Channel.step (or a baseline:
+ *                          fleet/control/baselines.py Proportional, PI)
  *   plant (4.1)            fleet/sim/plant.py Plant.step / Plant.track
  *   odometry               fleet/sim/estimation.py propagate
  *
@@ -24,7 +25,7 @@
 #include <math.h>
 
 #define FIELDS_PARAMS(X) \
-    X(cascade) X(inner_l1) X(kalman) X(h) X(substeps) X(guidance_every) \
+    X(cascade) X(inner_kind) X(kalman) X(h) X(substeps) X(guidance_every) \
     X(k_v) X(k_omega) X(k_1) X(k_2) X(r_c) X(r_d) X(r_i) X(pot_h) X(R_c) X(R_d) \
     X(speed_min) X(speed_max) X(turn_max) X(stop_margin) \
     X(k_x) X(k_y) X(k_theta) \
@@ -235,6 +236,18 @@ static inline double l1_step(const double *l, double *st, double v, double vc) {
     return u;
 }
 
+/* ---- the inner loop of one channel: kind 1 L1 (l: its 10 parameters, st: its 4 states),
+ * 2 baselines.Proportional (l[0] = k), 3 baselines.PI (l = k_p, k_i, h; st[0] the integral) */
+enum { INNER_IDEAL, INNER_L1, INNER_PROPORTIONAL, INNER_PI };
+
+static inline double inner_step(int kind, const double *l, double *st, double v, double vc) {
+    if (kind == INNER_L1) return l1_step(l, st, v, vc);
+    if (kind == INNER_PROPORTIONAL) return l[0] * (vc - v);
+    double e = vc - v, u = l[0] * e + l[1] * st[0];
+    st[0] = st[0] + e * l[2];
+    return u;
+}
+
 /* ---- plant.Channel.actuate and .step (4.1); c: the channel's 13 parameters */
 static inline void actuate(const double *c, double h, double ua, double u, double *next, double *mean) {
     double alpha = exp(-h / c[7]);
@@ -280,14 +293,15 @@ static void step(const double *P, double *S, double t, double *odo) {
     S[S_v_c] = vc, S[S_w_c] = wc;
     const double *cv = P + P_cv_a, *cw = P + P_cw_a;
     double v0 = S[S_v], w0 = S[S_w];
-    if (P[P_inner_l1] == 0.0) { /* Plant.track */
+    int kind = (int)P[P_inner_kind];
+    if (kind == INNER_IDEAL) { /* Plant.track */
         double vv = clip(vc, -cv[2], cv[2]), ww = clip(wc, -cw[2], cw[2]);
         arc(S[S_x], S[S_y], S[S_theta], vv, ww, h, o);
         S[S_x] = o[0], S[S_y] = o[1], S[S_theta] = o[2], S[S_v] = vv, S[S_w] = ww, S[S_ua_v] = 0.0, S[S_ua_w] = 0.0;
         S[S_u_v] = vc, S[S_u_w] = wc;
-    } else { /* L1 (4.12)-(4.14), then Plant.step (4.1) */
-        double uv = l1_step(P + P_lv_p00, S + S_lv_vhat, v0, vc);
-        double uw = l1_step(P + P_lw_p00, S + S_lw_vhat, w0, wc);
+    } else { /* L1 (4.12)-(4.14) or a baseline, then Plant.step (4.1) */
+        double uv = inner_step(kind, P + P_lv_p00, S + S_lv_vhat, v0, vc);
+        double uw = inner_step(kind, P + P_lw_p00, S + S_lw_vhat, w0, wc);
         S[S_u_v] = uv, S[S_u_w] = uw;
         double nav = uv, mav = uv, naw = uw, maw = uw, v1, vm, w1, wm;
         if (cv[7] > 0.0) actuate(cv, h, S[S_ua_v], uv, &nav, &mav);
@@ -346,8 +360,9 @@ static PyObject *tick(PyObject *self, PyObject *args) {
     const double *P = pb.buf;
     Py_ssize_t steps = (Py_ssize_t)P[P_substeps], every = (Py_ssize_t)P[P_guidance_every];
     if (buffer(oo, &ob, 1, steps * O_LEN, "odometry") < 0) goto fail_n;
-    if (steps < 1 || every < 1 || nb.len % (5 * sizeof(double)) != 0) {
-        PyErr_SetString(PyExc_ValueError, "substeps and guidance_every must be >= 1, neighbours 5 doubles each");
+    if (steps < 1 || every < 1 || nb.len % (5 * sizeof(double)) != 0 || P[P_inner_kind] < INNER_IDEAL ||
+        P[P_inner_kind] > INNER_PI) {
+        PyErr_SetString(PyExc_ValueError, "substeps and guidance_every >= 1, an inner loop kind 0-3, neighbours 5 doubles each");
         goto fail_o;
     }
     double *S = sb.buf, *odo = ob.buf;

@@ -4,9 +4,9 @@ One call runs a tick's onboard steps (guidance (4.3), outer loop (4.9), simulato
 inner loop (4.12)-(4.14), plant (4.1), odometry) with the same arithmetic, operation for
 operation, as the Python functions of :meth:`fleet.nodes.robot.RobotNode._step` and
 ``_guide``: a run gives the same bits either way (``tests/test_onboard.py``). It covers the
-built-in configuration (guidance law ``li2013``, inner loop ``l1`` or ``ideal``, either
-estimator); any other (a plug-in's law, PI, piecewise L1, a sampled or sensed loop) runs the
-Python loop. So does every robot when the extension was not built (no C compiler at install)
+built-in configuration (guidance law ``li2013``, inner loop ``l1``, ``pi``, ``proportional``
+or ``ideal``, either estimator); any other (a plug-in's law or loop, piecewise L1, a loop
+sampled at ``inner.period_s`` or sensed at ``inner.sense_period_s``) runs the Python loop. So does every robot when the extension was not built (no C compiler at install)
 or when ``FLEET_ONBOARD=python`` asks for it (``FLEET_ONBOARD=c`` makes a missing extension
 an error instead).
 """
@@ -18,7 +18,8 @@ from array import array
 from types import ModuleType
 from typing import Any
 
-from fleet.control.l1 import L1Channel
+from fleet.control.baselines import PI, PIState, Proportional
+from fleet.control.l1 import L1Channel, L1State
 from fleet.sim.estimation import Odo
 
 ENV = "FLEET_ONBOARD"
@@ -51,8 +52,31 @@ def kernel() -> ModuleType | None:
     return _onboard
 
 
-def _l1(c: L1Channel) -> list[float]:
-    return [*c.phi, *c.gam, c.c_decay, c.params.sigma_bound]
+# the inner loops the kernel runs, by their class (the C code's INNER_* numbers)
+INNER_KINDS: dict[type, int] = {type(None): 0, L1Channel: 1, Proportional: 2, PI: 3}
+
+
+def _inner(c: Any) -> list[float]:
+    """A channel controller's parameters, in the kernel's 10 slots."""
+    if isinstance(c, L1Channel):
+        return [*c.phi, *c.gam, c.c_decay, c.params.sigma_bound]
+    p = [c.k] if isinstance(c, Proportional) else [c.k_p, c.k_i, c.h] if isinstance(c, PI) else []
+    return p + [0.0] * (10 - len(p))
+
+
+def pack_inner(state: Any) -> tuple[float, float, float, float]:
+    """A channel controller's state in the kernel's 4 slots (L1State, PIState, () or None)."""
+    vals = tuple(state or ())
+    return vals + (0.0,) * (4 - len(vals))  # type: ignore[return-value]
+
+
+def unpack_inner(state: Any, vals: list[float]) -> Any:
+    """The state of the same type as ``state`` from the kernel's 4 slots."""
+    if isinstance(state, L1State):
+        return L1State(*vals)
+    if isinstance(state, PIState):
+        return PIState(vals[0])
+    return state
 
 
 def _channel(c: Any) -> list[float]:
@@ -68,17 +92,13 @@ def params(s: Any, plant: Any, ctrl_v: Any, ctrl_w: Any, est_p: Any) -> tuple[Mo
     k = kernel()
     if k is None or s.flocking.law != "li2013":
         return None
-    if ctrl_v is None and ctrl_w is None:
-        inner_l1 = 0.0
-        lv = lw = [0.0] * 10
-    elif type(ctrl_v) is L1Channel and type(ctrl_w) is L1Channel:
-        inner_l1 = 1.0
-        lv, lw = _l1(ctrl_v), _l1(ctrl_w)
-    else:
+    kinds = {type(ctrl_v), type(ctrl_w)}
+    if len(kinds) != 1 or (kind := INNER_KINDS.get(type(ctrl_v))) is None:
         return None
+    lv, lw = (_inner(c) for c in (ctrl_v, ctrl_w))
     f, o, e = s.flocking, s.outer, est_p
     values = [
-        float(f.cascade), inner_l1, float(e.kalman), s.h, float(s.run.substeps), float(s.run.guidance_every),
+        float(f.cascade), float(kind), float(e.kalman), s.h, float(s.run.substeps), float(s.run.guidance_every),
         f.k_v, f.k_omega, f.k_1, f.k_2, f.r_c_m, f.r_d_m, f.r_i_m, f.h, f.R_c_m, f.R_d_m,
         f.speed_min_mps, f.speed_max_mps, f.turn_rate_max_rps, f.stop_margin_m,
         o.k_x, o.k_y, o.k_theta,

@@ -23,7 +23,6 @@ from typing import Any
 import numpy as np
 
 from fleet.control import guidance, inner, kanayama
-from fleet.control.l1 import L1State
 from fleet.control.unicycle import arc, wrap
 from fleet.nodes import Kind, Tool, onboard, register, vehicle_count
 from fleet.scenario import ChannelSpec, Scenario, faults
@@ -116,9 +115,6 @@ def plant_facts(s: Scenario, seed: int, robot_id: int) -> dict[str, Any]:
 def inner_loops(s: Scenario, plant_nominal: tuple[ChannelSpec, ChannelSpec]) -> tuple[Any, Any]:
     """The inner-loop controller pair the scenario selects (:mod:`fleet.control.inner`)."""
     return inner.build(s, plant_nominal, s.h)
-
-
-_REST = L1State()  # the channel states the compiled loop carries for an ideal inner loop (unused)
 
 
 @dataclass
@@ -336,7 +332,7 @@ class RobotNode:
             self._step(t)
 
     def _steps_compiled(self, t0: float, nb: list[tuple[float, ...]], tg: tuple[float, ...]) -> None:
-        e, cv, cw = self.est, self.cs_v or _REST, self.cs_w or _REST
+        e, cv, cw = self.est, onboard.pack_inner(self.cs_v), onboard.pack_inner(self.cs_w)
         st = array("d", (t0, *tg, *self.sim, self.v_s, self.w_s, self.v_c, self.w_c, self.u_v, self.u_w, *self.truth))
         st.extend((*cv, *cw, e.t, e.x, e.y, e.th, e.ox, e.oy, e.oth, e.cx, e.cy, e.cth, e.cc, e.cs, *e.p))
         neighbours = array("d", [v for n in nb for v in n])
@@ -346,8 +342,7 @@ class RobotNode:
         self.sim = (v[8], v[9], v[10])
         self.v_s, self.w_s, self.v_c, self.w_c, self.u_v, self.u_w = v[11:17]
         self.truth = PlantState(*v[17:24])
-        if self.cs_v is not None:
-            self.cs_v, self.cs_w = L1State(*v[24:28]), L1State(*v[28:32])
+        self.cs_v, self.cs_w = onboard.unpack_inner(self.cs_v, v[24:28]), onboard.unpack_inner(self.cs_w, v[28:32])
         # the odometry history as estimation.propagate keeps it: one record per step, the
         # oldest dropped once it is older than history_s
         hist, first, keep, o = list(e.history), 0, self.est_p.history_s, self.odo_out.tolist()

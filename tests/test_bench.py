@@ -240,3 +240,19 @@ def test_bad_options_are_one_line_usage_errors(argv, capsys):
     assert main(["bench", *argv]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and err.count("\n") == 1
+
+
+def test_scale_rows_are_the_median_run_and_ratios_come_from_them():
+    from fleet.bench import runtime as rt
+
+    def run(rtf, cpu, onboard="c"):
+        return {"clock": "realtime", "robots": 5, "onboard": onboard, "real_time_factor": rtf, "robot_cpu_per_sim_s": cpu}
+
+    med = rt._median_row([run(0.9, 0.02), run(0.5, 0.04), run(0.7, 0.03)])
+    assert (med["real_time_factor"], med["robot_cpu_per_sim_s"]) == (0.7, 0.03)  # one measured run, whole
+    assert med["real_time_factor_range"] == [0.5, 0.9] and med["robot_cpu_per_sim_s_range"] == [0.02, 0.04]
+    assert rt._median_row([run(0.9, 0.02), run(0.5, 0.04)])["real_time_factor"] == 0.5  # the lower middle
+    rows = [rt._median_row([run(0.8, 0.02)]), rt._median_row([run(0.4, 0.05, "python")])]
+    (r,) = rt._ratios(rows, ("c", "python"))
+    assert r["rtf_ratio"] == approx(2.0) and r["robot_cpu_ratio"] == approx(2.5)
+    assert rt._ratios(rows, ("auto",)) == []

@@ -4,7 +4,8 @@ fleet sizes: real-time factor, deadline misses, per-process CPU and memory, laun
 Each size runs ``fleet run`` as a subprocess (one OS process per robot, plus target,
 positioning and the launcher, which is also the Zenoh router on ``tcp/127.0.0.1``) on
 ch4-flock-30 with the robot count changed and the start box scaled to keep the density, at
-the scenario's rates (20 Hz control ticks, 10 Hz radio), without the recorder. Columns:
+the scenario's rates (20 Hz control ticks, 10 Hz radio), without the recorder (``--record``:
+with it). Columns:
 
 * real-time factor: sim seconds per wall second, from the first tick to the last
   (lockstep: as fast as the CPUs allow; realtime: 1.00 when every tick keeps its deadline);
@@ -41,6 +42,7 @@ from pathlib import Path
 from typing import Any
 
 from fleet.bench import say, sizes_text
+from fleet.nodes.onboard import ENV
 from fleet.runtime import RunError
 from fleet.runtime.children import sigterm_raises
 
@@ -129,14 +131,24 @@ def stop_launcher(proc: subprocess.Popen[str]) -> None:
 
 
 def run_launcher(
-    cmd: list[str], cwd: Path, run_dir: Path, while_running: Callable[[subprocess.Popen[str]], None] | None = None
+    cmd: list[str],
+    cwd: Path,
+    run_dir: Path,
+    while_running: Callable[[subprocess.Popen[str]], None] | None = None,
+    env: dict[str, str] | None = None,
 ) -> tuple[subprocess.Popen[str], str, int]:
     """Run a launcher command to its end (``while_running(proc)`` meanwhile, if given); its
     process, its stderr, and how many node processes outlived it and had to be killed. A
     signal or an error on the way stops the launcher and its nodes first."""
     with sigterm_raises():
         proc = subprocess.Popen(
-            cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=cwd, env=node_env()
+            cmd,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            cwd=cwd,
+            env={**node_env(), **(env or {})},
         )
         try:
             if while_running is not None:
@@ -150,23 +162,40 @@ def run_launcher(
     return proc, err, strays
 
 
-def launch(tmp: Path, args: list[str]) -> dict[str, Any]:
-    """``fleet run ARGS --no-record`` in ``tmp``; its summary, plus ``stray_processes`` (node
-    processes that outlived the launcher and had to be killed). Raises :class:`RunError` if
-    the run fails."""
+def launch(tmp: Path, args: list[str], env: dict[str, str] | None = None, record: bool = False) -> dict[str, Any]:
+    """``fleet run ARGS --no-record`` in ``tmp`` (``record``: with the recorder, its ``.rrd``
+    deleted after; ``env``: extra environment variables); its summary, plus
+    ``stray_processes`` (node processes that outlived the launcher and had to be killed).
+    Raises :class:`RunError` if the run fails."""
     stamp = time.monotonic_ns()
     out, run_dir = tmp / f"summary-{stamp}.json", tmp / f"run-{stamp}"
-    cmd = [sys.executable, "-m", "fleet.cli", "run", *args, "--no-record", "--summary-json", str(out), "--out", str(run_dir)]
-    proc, err, strays = run_launcher(cmd, tmp, run_dir)
+    rec = [] if record else ["--no-record"]
+    cmd = [sys.executable, "-m", "fleet.cli", "run", *args, *rec, "--summary-json", str(out), "--out", str(run_dir)]
+    proc, err, strays = run_launcher(cmd, tmp, run_dir, env=env)
     if proc.returncode != 0:
         raise RunError(f"launcher failed ({proc.returncode}): {err[-2000:]}")
     summ = json.loads(out.read_text())
     summ["stray_processes"] = strays
+    for rrd in run_dir.glob("*.rrd"):
+        rrd.unlink()
     return summ
 
 
-def main(sizes: list[int], clocks: list[str], duration_s: float = 20.0, check_equivalence: bool = False) -> dict[str, Any]:
-    """Run every clock at every size (after the equivalence check if asked for); the report."""
+def main(
+    sizes: list[int],
+    clocks: list[str],
+    duration_s: float = 20.0,
+    check_equivalence: bool = False,
+    repeats: int = 1,
+    onboard: tuple[str, ...] = ("auto",),
+    record: bool = False,
+) -> dict[str, Any]:
+    """Run every clock at every size with every onboard loop (``FLEET_ONBOARD``: ``auto``,
+    ``c``, ``python``), ``repeats`` times each, interleaved (after the equivalence check if
+    asked for); the report. A row is the run of median real-time factor among its repeats
+    (a measured run, every number of it), with the repeats' range beside it; with two onboard
+    loops, ``onboard_ratios`` holds each clock and size's ratios between them. ``record``: the
+    recorder on (the Rerun recording is written and then deleted)."""
     rows: list[dict[str, Any]] = []
     equivalence = None
     strays = 0
@@ -194,30 +223,83 @@ def main(sizes: list[int], clocks: list[str], duration_s: float = 20.0, check_eq
                 "inproc_sha256": i["trajectory_sha256"],
                 "identical": z["trajectory_sha256"] == i["trajectory_sha256"],
             }
-        for clock in clocks:
-            for n in sizes:
-                summ = launch(tmp, [str(scenario_file(tmp, n)), "--duration-s", str(duration_s), "--clock", clock])
-                strays += summ["stray_processes"]
-                rows.append(row(clock, n, summ, os.getloadavg()[0]))
-                say(f"  {clock} {n}: RTF {summ['real_time_factor']:.2f}")
+        runs: dict[tuple[str, int, str], list[dict[str, Any]]] = {}
+        for rep in range(repeats):
+            for clock in clocks:
+                for n in sizes:
+                    for choice in onboard:
+                        args = [str(scenario_file(tmp, n)), "--duration-s", str(duration_s), "--clock", clock]
+                        summ = launch(tmp, args, env={ENV: choice}, record=record)
+                        strays += summ["stray_processes"]
+                        runs.setdefault((clock, n, choice), []).append(row(clock, n, summ, os.getloadavg()[0], choice))
+                        say(f"  {clock} {n} onboard {choice} (run {rep + 1}/{repeats}): RTF {summ['real_time_factor']:.2f}")
+        rows = [_median_row(r) for r in runs.values()]
+    command = f"fleet bench scale --sizes {sizes_text(sizes)} --clocks {','.join(clocks)} --duration-s {duration_s:g}"
+    command += (f" --repeats {repeats}" if repeats > 1 else "") + (
+        f" --onboard {','.join(onboard)}" if onboard != ("auto",) else ""
+    )
+    command += " --record" if record else ""
     return {
         "benchmark": "scale",
-        "command": f"fleet bench scale --sizes {sizes_text(sizes)} --clocks {','.join(clocks)} --duration-s {duration_s:g}"
-        + (" --check-equivalence" if check_equivalence else ""),
+        "command": command + (" --check-equivalence" if check_equivalence else ""),
         "cpus": os.cpu_count(),
-        "params": {"sizes": sizes, "clocks": clocks, "duration_s": duration_s, "check_equivalence": check_equivalence},
+        "params": {
+            "sizes": sizes,
+            "clocks": clocks,
+            "duration_s": duration_s,
+            "check_equivalence": check_equivalence,
+            "repeats": repeats,
+            "onboard": list(onboard),
+            "record": record,
+        },
         "equivalence": equivalence,
         "rows": rows,
+        "onboard_ratios": _ratios(rows, onboard),
         "stray_processes": strays,
     }
 
 
-def row(clock: str, n: int, x: dict[str, Any], load_1min: float) -> dict[str, Any]:
+def _median_row(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The run of median real-time factor (the lower middle one of an even count), with the
+    range of the repeats' real-time factors and robot CPU, and every repeat's row."""
+    ranked = sorted(rows, key=lambda r: r["real_time_factor"])
+    med = dict(ranked[(len(ranked) - 1) // 2])
+    for key in ("real_time_factor", "robot_cpu_per_sim_s"):
+        vals = [r[key] for r in rows]
+        med[key + "_range"] = [min(vals), max(vals)]
+    med["repeats"] = rows
+    return med
+
+
+def _ratios(rows: list[dict[str, Any]], onboard: tuple[str, ...]) -> list[dict[str, Any]]:
+    """With two onboard loops: per clock and size, the first's RTF over the second's and the
+    second's robot CPU over the first's (both > 1 when the first is the faster)."""
+    if len(onboard) != 2:
+        return []
+    a, b = onboard
+    by = {(r["clock"], r["robots"], r["onboard"]): r for r in rows}
+    out = []
+    for clock, n, choice in by:
+        if choice == a and (clock, n, b) in by:
+            x, y = by[(clock, n, a)], by[(clock, n, b)]
+            out.append(
+                {
+                    "clock": clock,
+                    "robots": n,
+                    "rtf_ratio": x["real_time_factor"] / y["real_time_factor"],
+                    "robot_cpu_ratio": y["robot_cpu_per_sim_s"] / x["robot_cpu_per_sim_s"],
+                }
+            )
+    return out
+
+
+def row(clock: str, n: int, x: dict[str, Any], load_1min: float, onboard: str = "auto") -> dict[str, Any]:
     """One table row: the summary's fields and what the table derives from them."""
     sim, wall = x["duration_s"], x["wall_s"]
     return {
         "clock": clock,
         "robots": n,
+        "onboard": onboard,
         **{k: x.get(k) for k in FIELDS},
         "processes_total": x["processes"] + 1,  # the launcher too
         "robot_cpu_per_sim_s": x["cpu_s_robot_mean"] / sim,
@@ -240,20 +322,28 @@ def render(report: dict[str, Any]) -> str:
             f"zenoh {e['zenoh_sha256'][:16]} inproc {e['inproc_sha256'][:16]} -> {'identical' if e['identical'] else 'DIFFERENT'}\n"
         )
     out.append(
-        "| clock | robots | processes | real-time factor | deadline misses | max lateness ms | launch to first tick s "
-        "| robot CPU s/sim s | robot in tick() | robot RSS MB | robot PSS MB | launcher CPU s/sim s | crashed | load avg |"
+        "| clock | robots | onboard | processes | real-time factor (range) | deadline misses | max lateness ms | launch to first tick s "
+        "| robot CPU s/sim s (range) | robot in tick() | robot RSS MB | robot PSS MB | launcher CPU s/sim s | crashed | load avg |"
     )
-    out.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    out.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    span = lambda x, k, f: "" if len(x.get("repeats", ())) < 2 else f" ({x[k + '_range'][0]:{f}}-{x[k + '_range'][1]:{f}})"  # noqa: E731
     for x in report["rows"]:
         rt = x["clock"] == "realtime"
         miss = f"{x['deadline_misses']} ({100 * x['deadline_miss_rate']:.1f} %)" if rt else "-"
         late = f"{x['max_lateness_ms']:.0f}" if rt else "-"
         busy = "nan" if x["robot_busy_share"] is None else f"{100 * x['robot_busy_share']:.0f}"
         out.append(
-            f"| {x['clock']} | {x['robots']} | {x['processes_total']} | {_f(x['real_time_factor'], '.2f')} | {miss} | {late} "
-            f"| {_f(x['time_to_first_tick_s'], '.2f')} | {_f(x['robot_cpu_per_sim_s'], '.3f')} | {busy} % "
+            f"| {x['clock']} | {x['robots']} | {x['onboard']} | {x['processes_total']} "
+            f"| {_f(x['real_time_factor'], '.2f')}{span(x, 'real_time_factor', '.2f')} | {miss} | {late} "
+            f"| {_f(x['time_to_first_tick_s'], '.2f')} | {_f(x['robot_cpu_per_sim_s'], '.3f')}{span(x, 'robot_cpu_per_sim_s', '.3f')} "
+            f"| {busy} % "
             f"| {_f(x['rss_mb_robot_mean'], '.0f')} | {_f(x['pss_mb_robot_mean'], '.1f')} | {_f(x['launcher_cpu_per_sim_s'], '.2f')} "
             f"| {x['robots_crashed']} | {x['load_1min']:.1f} |"
         )
+    if report.get("onboard_ratios"):
+        a, b = report["params"]["onboard"]
+        out.append(f"\n| clock | robots | RTF {a} / {b} | robot CPU {b} / {a} |\n|---|---|---|---|")
+        for r in report["onboard_ratios"]:
+            out.append(f"| {r['clock']} | {r['robots']} | {r['rtf_ratio']:.2f} | {r['robot_cpu_ratio']:.2f} |")
     out.append(f"\n{report['cpus']} CPUs; {report['command']}")
     return "\n".join(out)

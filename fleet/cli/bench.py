@@ -54,6 +54,17 @@ def clock_list(text: str) -> list[str]:
     return out
 
 
+def onboard_list(text: str) -> list[str]:
+    out = text.split(",")
+    bad = [c for c in out if c not in ONBOARD]
+    if bad or len(set(out)) != len(out):
+        raise argparse.ArgumentTypeError(f"onboard loops: {text!r} (choose distinct ones from {', '.join(ONBOARD)})")
+    return out
+
+
+ONBOARD = ("auto", "c", "python")  # FLEET_ONBOARD (fleet.nodes.onboard)
+
+
 def row_list(text: str) -> list[str]:
     out = text.split(",")
     bad = [r for r in out if r not in claims.ROWS]
@@ -76,7 +87,10 @@ def cmd_inproc(args: argparse.Namespace) -> int:
 
 
 def cmd_scale(args: argparse.Namespace) -> int:
-    return _done(runtime.main(args.sizes, args.clocks, args.duration_s, args.check_equivalence), runtime.render, args)
+    report = runtime.main(
+        args.sizes, args.clocks, args.duration_s, args.check_equivalence, args.repeats, tuple(args.onboard), args.record
+    )
+    return _done(report, runtime.render, args)
 
 
 def cmd_fanout(args: argparse.Namespace) -> int:
@@ -186,6 +200,14 @@ def register(sub: Any) -> None:
         "--check-equivalence",
         action="store_true",
         help="also compare the 10-robot acceptance run's trajectory hash over Zenoh and in process",
+    )
+    p.add_argument("--repeats", type=count(1), default=1, help="runs of each row, interleaved; the median is shown (default 1)")
+    p.add_argument("--record", action="store_true", help="with the recorder (its .rrd is deleted after each run)")
+    p.add_argument(
+        "--onboard",
+        type=onboard_list,
+        default=["auto"],
+        help="the robots' onboard loops to run side by side: c, python or auto (default auto; c,python gives their ratios)",
     )
 
     p = add("floor", floor, cmd_floor)

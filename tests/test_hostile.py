@@ -88,6 +88,22 @@ def test_out_of_run_ids_and_ticks_are_refused():
     assert "robot id" in limits.check(m.PoseFix(42, 1, 0.0, 0.0, 0, 0, 0, 0, 0, 1), LIM)
 
 
+def test_the_cache_of_good_manifest_records_is_per_run():
+    """A record found good in one run is not taken as good in a smaller one, and a bad record
+    beside cached good ones is still refused."""
+    rec = (m.SimState.TYPE, 7, -1, 1)
+    assert limits.check(rt.Tick(1, False, 0.0, 1.0, (rec,)), LIM) is None
+    small = limits.RunLimits(robots=5, ticks=200, nodes=LIM.nodes)
+    assert "manifest record" in limits.check(rt.Tick(1, False, 0.0, 1.0, (rec,)), small)
+    assert "manifest record" in limits.check(rt.Tick(2, False, 0.0, 1.0, (rec, (250, -1, -1, 1))), LIM)
+
+
+def test_a_decoded_manifest_is_shared_but_each_tick_is_its_own():
+    a, b = (m.decode(m.encode(rt.Tick(k, False, 0.0, 1.0, ((m.SimState.TYPE, 3, -1, 2),)))) for k in (4, 5))
+    assert (a.tick, b.tick) == (4, 5) and a.manifest is b.manifest  # one tuple: the receivers' caches hit
+    assert a == rt.Tick(4, False, 0.0, 1.0, ((m.SimState.TYPE, 3, -1, 2),))
+
+
 def test_drop_logs_are_rate_limited(caplog):
     now = [0.0]
     th = tr.Throttle(clock=lambda: now[0])

@@ -77,9 +77,9 @@ def test_ctrl_c_stops_a_sweep_that_then_resumes(tmp_path):
         "--set",
         "run.robots=10",
         "--set",
-        "run.duration_s=2,120",  # the short runs come first: the long ones are running when the SIGINT lands,
-        "--set",  # however fast the machine (a 120 s run of 10 robots takes a second at the least)
-        "radio.loss=0,0.1",
+        "run.duration_s=4",
+        "--set",
+        "radio.loss=0,0.1,0.2,0.3",
         "--seeds",
         "0-1",
         "--jobs",

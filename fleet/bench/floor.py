@@ -18,7 +18,7 @@ Beside it, in the same run of the command: the emulator's real robot processes a
 ``/proc`` (the Python thread, Zenoh's threads), and a cProfile of a few robot processes of
 a second run (``FLEET_PROFILE``, thread CPU time), whose shares split the Python thread into
 parts: control (``RobotNode.tick``), decode/encode (the codec and the run checks), signing
-(HMAC), calls into Zenoh, and the rest of the runtime (the host's loop, inbox, outbox, bus).
+(keyed BLAKE2b), calls into Zenoh, and the rest of the runtime (the host's loop, inbox, outbox, bus).
 Numbers are CPU seconds per robot per simulated second (1.0 = one core busy), medians over
 ``repeats`` with min and max.
 """

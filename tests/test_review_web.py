@@ -66,6 +66,7 @@ def recorded(tmp_path_factory) -> Path:
 def test_the_web_viewer_serves_the_recording_on_loopback_only(recorded, tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "fleet.cli", "review", str(recorded), "--web"], cwd=tmp_path,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)  # fmt: skip
+    servers: list[int] = []
     try:
         url = ""
         deadline = time.monotonic() + 60
@@ -98,6 +99,12 @@ def test_the_web_viewer_serves_the_recording_on_loopback_only(recorded, tmp_path
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
+        for p in servers:  # the rerun server runs in its own session: gone with a failure too
+            try:
+                if b"--serve-web" in Path(f"/proc/{p}/cmdline").read_bytes():  # still it, not a reused pid
+                    os.kill(p, signal.SIGKILL)
+            except OSError:
+                pass
 
 
 def test_the_arena_view_keeps_the_whole_run_in_frame():

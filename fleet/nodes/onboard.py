@@ -6,9 +6,10 @@ operation, as the Python functions of :meth:`fleet.nodes.robot.RobotNode._step` 
 ``_guide``: a run gives the same bits either way (``tests/test_onboard.py``). It covers the
 built-in configuration (guidance law ``li2013``, inner loop ``l1``, ``pi``, ``proportional``
 or ``ideal``, either estimator); any other (a plug-in's law or loop, piecewise L1, a loop
-sampled at ``inner.period_s`` or sensed at ``inner.sense_period_s``) runs the Python loop. So does every robot when the extension was not built (no C compiler at install)
-or when ``FLEET_ONBOARD=python`` asks for it (``FLEET_ONBOARD=c`` makes a missing extension
-an error instead).
+sampled at ``inner.period_s`` or sensed at ``inner.sense_period_s``) runs the Python loop.
+So does every robot when the extension was not built (no C compiler at install) or when
+``FLEET_ONBOARD=python`` asks for it (``FLEET_ONBOARD=c`` makes a missing extension an
+error instead).
 """
 
 from __future__ import annotations

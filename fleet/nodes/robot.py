@@ -332,6 +332,8 @@ class RobotNode:
             self._step(t)
 
     def _steps_compiled(self, t0: float, nb: list[tuple[float, ...]], tg: tuple[float, ...]) -> None:
+        """:meth:`_steps` in one call of the compiled loop: the state packed into its array
+        (``onboard.STATE``), run, and unpacked into the same objects the Python loop keeps."""
         e, cv, cw = self.est, onboard.pack_inner(self.cs_v), onboard.pack_inner(self.cs_w)
         st = array("d", (t0, *tg, *self.sim, self.v_s, self.w_s, self.v_c, self.w_c, self.u_v, self.u_w, *self.truth))
         st.extend((*cv, *cw, e.t, e.x, e.y, e.th, e.ox, e.oy, e.oth, e.cx, e.cy, e.cth, e.cc, e.cs, *e.p))

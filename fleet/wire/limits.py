@@ -64,6 +64,7 @@ _RECORD_KINDS: dict[int, tuple[bool, bool]] = {}  # type id -> (keyed by an id, 
 # them all); emptied beyond GOOD_MAX
 _GOOD: dict[RunLimits, set[tuple[int, int, int, int]]] = {}
 GOOD_MAX = 1 << 16
+GOOD_RUNS_MAX = 16
 
 
 def _record_ok(lim: RunLimits, rec: tuple[int, int, int, int]) -> bool:
@@ -137,6 +138,8 @@ def check(msg: Any, lim: RunLimits) -> str | None:
                 return f"{len(recs)} manifest records"
             good = _GOOD.get(lim)
             if good is None or len(good) > GOOD_MAX:
+                if len(_GOOD) >= GOOD_RUNS_MAX:  # a process checks for one run; tests make many
+                    _GOOD.clear()
                 good = _GOOD[lim] = set()
             for rec in recs:
                 if rec not in good:

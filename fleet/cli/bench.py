@@ -15,6 +15,7 @@ from typing import Any
 
 from fleet.bench import claims, fanout, floor, inproc, jsonable, latency, machine, overhead, recorder, runtime, soak
 from fleet.cli.args import Parser, UsageError, id_list, number_arg
+from fleet.nodes import onboard
 
 POSITIVE = number_arg(0.0, lo_open=True)
 CLOCKS = ("lockstep", "realtime")
@@ -56,13 +57,10 @@ def clock_list(text: str) -> list[str]:
 
 def onboard_list(text: str) -> list[str]:
     out = text.split(",")
-    bad = [c for c in out if c not in ONBOARD]
+    bad = [c for c in out if c not in onboard.CHOICES]
     if bad or len(set(out)) != len(out):
-        raise argparse.ArgumentTypeError(f"onboard loops: {text!r} (choose distinct ones from {', '.join(ONBOARD)})")
+        raise argparse.ArgumentTypeError(f"onboard loops: {text!r} (choose distinct ones from {', '.join(onboard.CHOICES)})")
     return out
-
-
-ONBOARD = ("auto", "c", "python")  # FLEET_ONBOARD (fleet.nodes.onboard)
 
 
 def row_list(text: str) -> list[str]:

@@ -1,6 +1,6 @@
 /* The Chapter-4 robot's onboard loop for one tick, compiled: the same arithmetic as the
  * Python functions it replaces, operation for operation, so that a run gives the same
- * bits with either (tests/test_onboard_kernel.py compares them).
+ * bits with either (tests/test_onboard.py compares them).
  *
  *   guidance (4.3)-(4.6)   fleet/control/simulator.py, potentials.py
  *   outer loop (4.7),(4.9) fleet/control/kanayama.py
@@ -12,7 +12,8 @@
  *
  * One call runs `substeps` onboard steps from the state buffer, in place. Parameters,
  * state and the odometry records are flat arrays of doubles whose field order is PARAMS,
- * STATE and ODO (exported as tuples of names: the Python side packs by name).
+ * STATE and ODO (exported as tuples of names: fleet/nodes/onboard.py packs the parameters
+ * by name and checks the state's and the records' layout against its own).
  *
  * Built with -ffp-contract=off (no fused multiply-adds) and without the sin/cos builtins
  * (no sincos merging): each operation rounds as CPython's float does, and sin, cos, atan2,
@@ -359,12 +360,12 @@ static PyObject *tick(PyObject *self, PyObject *args) {
     if (buffer(no, &nb, 0, -1, "neighbours") < 0) goto fail_s;
     const double *P = pb.buf;
     Py_ssize_t steps = (Py_ssize_t)P[P_substeps], every = (Py_ssize_t)P[P_guidance_every];
-    if (buffer(oo, &ob, 1, steps * O_LEN, "odometry") < 0) goto fail_n;
     if (steps < 1 || every < 1 || nb.len % (5 * sizeof(double)) != 0 || P[P_inner_kind] < INNER_IDEAL ||
         P[P_inner_kind] > INNER_PI) {
         PyErr_SetString(PyExc_ValueError, "substeps and guidance_every >= 1, an inner loop kind 0-3, neighbours 5 doubles each");
-        goto fail_o;
+        goto fail_n;
     }
+    if (buffer(oo, &ob, 1, steps * O_LEN, "odometry") < 0) goto fail_n;
     double *S = sb.buf, *odo = ob.buf;
     Py_ssize_t n = nb.len / (5 * (Py_ssize_t)sizeof(double));
     double t0_ = S[S_t0];
@@ -378,8 +379,6 @@ static PyObject *tick(PyObject *self, PyObject *args) {
     PyBuffer_Release(&sb);
     PyBuffer_Release(&pb);
     Py_RETURN_NONE;
-fail_o:
-    PyBuffer_Release(&ob);
 fail_n:
     PyBuffer_Release(&nb);
 fail_s:

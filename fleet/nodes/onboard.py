@@ -24,6 +24,7 @@ from fleet.control.l1 import L1Channel, L1State
 from fleet.sim.estimation import Odo
 
 ENV = "FLEET_ONBOARD"
+CHOICES = ("auto", "c", "python")  # its values
 # the state array's fields, as :meth:`fleet.nodes.robot.RobotNode._steps_compiled` packs them
 STATE = (
     "t0", "tg_x", "tg_y", "tg_vx", "tg_vy", "tg_t", "tg_speed", "tg_heading",
@@ -38,8 +39,8 @@ STATE = (
 def kernel() -> ModuleType | None:
     """The compiled module, or ``None`` when robots run the Python loop."""
     choice = os.environ.get(ENV, "auto")
-    if choice not in ("auto", "c", "python"):
-        raise ValueError(f"{ENV}={choice!r}: expected auto, c or python")
+    if choice not in CHOICES:
+        raise ValueError(f"{ENV}={choice!r}: expected {', '.join(CHOICES)}")
     if choice == "python":
         return None
     try:
@@ -57,12 +58,17 @@ def kernel() -> ModuleType | None:
 INNER_KINDS: dict[type, int] = {type(None): 0, L1Channel: 1, Proportional: 2, PI: 3}
 
 
-def _inner(c: Any) -> list[float]:
-    """A channel controller's parameters, in the kernel's 10 slots."""
+INNER_SLOTS = ("p00", "p01", "p10", "p11", "g00", "g01", "g10", "g11", "decay", "bound")  # named as L1's
+CHANNEL_SLOTS = ("a", "b", "limit", "gain", "offset", "freq", "phase", "lag", "change_at", "factor", "alpha", "rest", "ah")
+
+
+def _inner(prefix: str, c: Any) -> dict[str, float]:
+    """A channel controller's parameters in the kernel's 10 slots (a baseline fills the first)."""
     if isinstance(c, L1Channel):
-        return [*c.phi, *c.gam, c.c_decay, c.params.sigma_bound]
-    p = [c.k] if isinstance(c, Proportional) else [c.k_p, c.k_i, c.h] if isinstance(c, PI) else []
-    return p + [0.0] * (10 - len(p))
+        p = [*c.phi, *c.gam, c.c_decay, c.params.sigma_bound]
+    else:
+        p = [c.k] if isinstance(c, Proportional) else [c.k_p, c.k_i, c.h] if isinstance(c, PI) else []
+    return {f"{prefix}_{n}": v for n, v in zip(INNER_SLOTS, p + [0.0] * (len(INNER_SLOTS) - len(p)))}
 
 
 def pack_inner(state: Any) -> tuple[float, float, float, float]:
@@ -80,11 +86,11 @@ def unpack_inner(state: Any, vals: list[float]) -> Any:
     return state
 
 
-def _channel(c: Any) -> list[float]:
+def _channel(prefix: str, c: Any) -> dict[str, float]:
+    """A plant channel (4.1) in the kernel's 13 slots."""
     d = c.disturbance
-    alpha, rest, ah = c._decay
-    lag = [c.lag_s, c.gain_change_at_s, c.gain_factor]
-    return [c.a, c.b, c.limit, d.state_gain, d.offset, d.freq_rps, d.phase_rad, *lag, alpha, rest, ah]
+    vals = (c.a, c.b, c.limit, d.state_gain, d.offset, d.freq_rps, d.phase_rad, c.lag_s, c.gain_change_at_s, c.gain_factor)
+    return {f"{prefix}_{n}": v for n, v in zip(CHANNEL_SLOTS, (*vals, *c._decay))}
 
 
 def params(s: Any, plant: Any, ctrl_v: Any, ctrl_w: Any, est_p: Any) -> tuple[ModuleType, array] | None:
@@ -96,17 +102,20 @@ def params(s: Any, plant: Any, ctrl_v: Any, ctrl_w: Any, est_p: Any) -> tuple[Mo
     kinds = {type(ctrl_v), type(ctrl_w)}
     if len(kinds) != 1 or (kind := INNER_KINDS.get(type(ctrl_v))) is None:
         return None
-    lv, lw = (_inner(c) for c in (ctrl_v, ctrl_w))
     f, o, e = s.flocking, s.outer, est_p
-    values = [
-        float(f.cascade), float(kind), float(e.kalman), s.h, float(s.run.substeps), float(s.run.guidance_every),
-        f.k_v, f.k_omega, f.k_1, f.k_2, f.r_c_m, f.r_d_m, f.r_i_m, f.h, f.R_c_m, f.R_d_m,
-        f.speed_min_mps, f.speed_max_mps, f.turn_rate_max_rps, f.stop_margin_m,
-        o.k_x, o.k_y, o.k_theta,
-        *lv, *lw, *_channel(plant.v), *_channel(plant.w),
-        e.odo_speed_scale, e.odo_turn_scale, e.odo_turn_bias_rps,
-        e.q_dist, e.q_turn, e.q_drift, e.q_walk_pos, e.q_walk_th,
-    ]  # fmt: skip
-    if len(values) != len(k.PARAMS):  # the C layout and this list are kept together by hand
-        raise AssertionError(f"onboard kernel: {len(values)} parameters for {len(k.PARAMS)} fields")
-    return k, array("d", values)
+    named = {
+        "cascade": float(f.cascade), "inner_kind": float(kind), "kalman": float(e.kalman), "h": s.h,
+        "substeps": float(s.run.substeps), "guidance_every": float(s.run.guidance_every),
+        "k_v": f.k_v, "k_omega": f.k_omega, "k_1": f.k_1, "k_2": f.k_2, "r_c": f.r_c_m, "r_d": f.r_d_m,
+        "r_i": f.r_i_m, "pot_h": f.h, "R_c": f.R_c_m, "R_d": f.R_d_m, "speed_min": f.speed_min_mps,
+        "speed_max": f.speed_max_mps, "turn_max": f.turn_rate_max_rps, "stop_margin": f.stop_margin_m,
+        "k_x": o.k_x, "k_y": o.k_y, "k_theta": o.k_theta,
+        **_inner("lv", ctrl_v), **_inner("lw", ctrl_w), **_channel("cv", plant.v), **_channel("cw", plant.w),
+        "odo_speed_scale": e.odo_speed_scale, "odo_turn_scale": e.odo_turn_scale, "odo_turn_bias": e.odo_turn_bias_rps,
+        "q_dist": e.q_dist, "q_turn": e.q_turn, "q_drift": e.q_drift, "q_walk_pos": e.q_walk_pos, "q_walk_th": e.q_walk_th,
+    }  # fmt: skip
+    if set(named) != set(k.PARAMS):
+        raise AssertionError(
+            f"the compiled onboard loop's parameters differ from fleet/nodes/onboard.py: {set(named) ^ set(k.PARAMS)}"
+        )
+    return k, array("d", [named[n] for n in k.PARAMS])

@@ -345,16 +345,10 @@ class RobotNode:
         self.v_s, self.w_s, self.v_c, self.w_c, self.u_v, self.u_w = v[11:17]
         self.truth = PlantState(*v[17:24])
         self.cs_v, self.cs_w = onboard.unpack_inner(self.cs_v, v[24:28]), onboard.unpack_inner(self.cs_w, v[28:32])
-        # the odometry history as estimation.propagate keeps it: one record per step, the
-        # oldest dropped once it is older than history_s
-        hist, first, keep, o = list(e.history), 0, self.est_p.history_s, self.odo_out.tolist()
-        n = len(estimation.Odo._fields)
-        for j in range(0, len(o), n):
-            rec = estimation.Odo(*o[j : j + n])
-            hist.append(rec)
-            if hist[first].t < rec.t - keep:
-                first += 1
-        self.est = estimation.EstState(*v[32:44], tuple(v[44:50]), tuple(hist[first:]), e.last_fix_t, e.rejected)
+        o, n = self.odo_out.tolist(), len(estimation.Odo._fields)
+        recs = [estimation.Odo(*o[j : j + n]) for j in range(0, len(o), n)]
+        hist = estimation.extend_history(e.history, recs, self.est_p.history_s)
+        self.est = estimation.EstState(*v[32:44], tuple(v[44:50]), hist, e.last_fix_t, e.rejected)
 
     def _restart(self, k: int) -> None:
         """A fresh process at tick ``k`` (``restart`` fault): estimate and simulator start at

@@ -40,7 +40,6 @@ class Inbox:
     def __init__(self, node: Any, s: Any, bus: Any):
         self.node, self.bus = node, bus
         self._wants_cache: dict[str, bool] = {}
-        self._topic_cache: dict[tuple[int, int], str] = {}
         self._wanted_cache: dict[Any, list[tuple[str, int]]] = {}
         self._record_topic: dict[tuple[int, int], str | None] = {}  # (type, id) -> its topic, if wanted
         self._area_ids: dict[frozenset[Any], frozenset[int]] = {}  # area -> its cell ids
@@ -59,12 +58,6 @@ class Inbox:
             w = any(keys.matches(p, topic) for p in self.node.subscriptions)
             self._wants_cache[topic] = w
         return w
-
-    def topic(self, typ: int, rid: int) -> str:
-        t = self._topic_cache.get((typ, rid))
-        if t is None:
-            t = self._topic_cache[(typ, rid)] = manifest_topic(typ, rid)
-        return t
 
     def subscribe(self) -> None:
         """Declare the node's data subscribers: spatial ones to the cells of tick 0's area."""
@@ -114,7 +107,7 @@ class Inbox:
             for typ, rid, cell, c in manifest:
                 topic = topics.get((typ, rid), "")
                 if topic == "":
-                    t = self.topic(typ, rid)
+                    t = manifest_topic(typ, rid)
                     topic = topics[(typ, rid)] = t if self.wants(t) else None
                 if topic is not None and (ids is None or cell < 0 or cell in ids):
                     counts[topic] += c

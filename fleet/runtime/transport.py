@@ -341,7 +341,7 @@ class Bus:
         topic = m.topic_of(msg)
         cell = self.cell_of(msg)
         payload = m.encode(msg)
-        att = b"" if k is None else _STAMP.pack(k)
+        att = b"" if k is None else stamp(k)
         pub, key_expr = self._publisher(topic, cell)
         if self.secret is not None:
             att += sign(self.secret, key_expr, payload, att)

@@ -134,6 +134,18 @@ def propagate(s: EstState, v: float, w: float, h: float, p: EstimatorParams) -> 
     return EstState(s.t + h, x, y, s.cth + oth, ox, oy, oth, s.cx, s.cy, s.cth, cc, cs, cov, hist, s.last_fix_t, s.rejected)
 
 
+def extend_history(history: tuple[Odo, ...], records: list[Odo], history_s: float) -> tuple[Odo, ...]:
+    """The history after :func:`propagate` has appended ``records`` one step at a time: each
+    record goes on the end and, after it, the oldest goes if it starts more than
+    ``history_s`` before the record does (several steps at once, for a compiled loop)."""
+    hist, first = list(history), 0
+    for rec in records:
+        hist.append(rec)
+        if hist[first].t < rec.t - history_s:
+            first += 1
+    return tuple(hist[first:])
+
+
 def odometry_at(s: EstState, t: float) -> tuple[float, float, float] | None:
     """The raw odometry pose at time ``t`` (None if older than the history)."""
     if t >= s.t:

@@ -322,6 +322,7 @@ class Host:
         report = self.report()
         self.outbox.send([report], k)
         self.outbox.done_final(k)
+        self.bus.flush()  # through to the router before the session closes
         log.info(
             "%s finished: %d ticks, %.2f s CPU, %d malformed, %d deadline misses",
             self.node.name,

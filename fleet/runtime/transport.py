@@ -54,6 +54,7 @@ FIRST_SHOWN = 3  # dropped samples logged one by one per cause; then in sums
 SUMMARY_EVERY_S = 10.0  # at most one summary line about dropped samples per this interval
 FIFO_CAPACITY = 1 << 16  # samples a subscriber holds before Zenoh waits (never, if drained)
 POLL_BUDGET = 1 << 14  # items one poll() returns at most: a flood that outpaces decoding must not keep it from returning
+FLUSH_S = 5.0  # flush(): the longest wait for the router's answer
 _STAMP = struct.Struct("<q")
 _PUT = zenoh.SampleKind.PUT
 _AT = struct.Struct("<d")
@@ -348,6 +349,18 @@ class Bus:
         pub.put(payload, attachment=att or None)
         self.published[topic] += 1
         return topic, cell
+
+    def flush(self, timeout_s: float = FLUSH_S) -> None:
+        """Wait until what this session has published has reached the router: a query sent
+        after it on the same link is routed after it (a link keeps its order), so its answer
+        means the samples before it are through. A process that exits right after its last
+        samples needs this: closing the session does not wait for its transmission queue, and
+        under load the last samples (a node's final report) were lost. Gives up after ``timeout_s``."""
+        try:
+            for _ in self.session.get(keys.RUN_INFO, timeout=timeout_s):
+                pass
+        except zenoh.ZError:
+            pass
 
     def put_raw(self, topic: str, payload: bytes, attachment: bytes | None = None) -> None:
         """Publish arbitrary bytes on a topic (tools and tests; nodes use :meth:`publish`)."""

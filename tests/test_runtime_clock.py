@@ -7,11 +7,14 @@ import collections
 import math
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from fleet import nodes
 from fleet.runtime.clock import Lockstep, Realtime
 from fleet.runtime.host import Host
 from fleet.runtime.transport import Received
+from fleet.scenario import load
 from fleet.wire import keys
 from fleet.wire import messages as m
 from fleet.wire import runtime as rm
@@ -157,6 +160,9 @@ class FakeBus:
         self.sent.append((msg, k))
         return m.topic_of(msg), None
 
+    def flush(self):
+        self.sent.append(("flush", None))
+
     def drop(self, cause, key, detail=""):
         self.malformed += 1
         self.malformed_by_cause[cause] += 1
@@ -261,6 +267,7 @@ def test_host_runs_ticks_and_reports_counts():
     assert len(node.inboxes) == 2 and [x.robot_id for x in node.inboxes[1]] == [0]
     dones = [msg for msg, _ in bus.sent if isinstance(msg, rm.Done)]
     assert [(d.tick, d.final) for d in dones] == [(0, False), (1, False), (2, True)]
+    assert bus.sent[-2][0] is dones[-1] and bus.sent[-1][0] == "flush"  # the last samples are flushed, then the session may close
     assert dones[0].counts == ((m.SimState.TYPE, 0, -1, 1), (m.Truth.TYPE, 0, -1, 1))
     totals = dict(((t, r), c) for t, r, _, c in dones[-1].counts)
     assert totals[(m.SimState.TYPE, 0)] == 2 and totals[(rm.NodeReport.TYPE, nodes.node_id("robot", 0))] == 1
@@ -291,3 +298,62 @@ def test_a_member_that_finds_several_ticks_queued_runs_the_newest_only():
     bus.poll = poll
     host.lockstep()
     assert [d.tick for d, _ in bus.sent if isinstance(d, rm.Done)] == [5] and host.skipped == 2
+
+
+# ----------------------------------------------------------------------------- what a node waits for
+
+_SCENARIO = load("ch4-flock-30")
+_TYPES = (m.SimState.TYPE, m.Truth.TYPE, m.Telemetry.TYPE, m.TargetState.TYPE, m.Impair.TYPE, m.PoseFix.TYPE)
+_PATTERNS = (
+    keys.ROBOT_SIM,
+    keys.ROBOT_TRUTH,
+    keys.TARGET,
+    keys.IMPAIR,
+    "robot/3/truth",
+    "robot/3/*",
+    "robot/*/stats",
+    "robot/**",
+    "**",
+    "positioning/pose/2",
+    "positioning/pose/7",
+    "positioning/*/5",
+    "positioning/pose/x",
+    "**/5",
+    "positioning/**/5",
+)
+
+
+def _wanted_by_rule(inbox, manifest, ids):
+    """The rule the walk must equal: every record whose topic a subscription matches, in its
+    area (a spatial record's cell among ``ids``), counted per topic in manifest order."""
+    counts = {}
+    for typ, rid, cell, c in manifest:
+        topic = rm.manifest_topic(typ, rid)
+        if inbox.wants(topic) and (ids is None or cell < 0 or cell in ids):
+            counts[topic] = counts.get(topic, 0) + c
+    return list(counts.items())
+
+
+@given(
+    recs=st.lists(
+        st.tuples(st.sampled_from(_TYPES), st.sampled_from((0, 2, 3, 5, 7)), st.sampled_from((-1, 5, 6, 7)), st.integers(1, 3)),
+        min_size=1,
+        max_size=40,
+    ),
+    subs=st.lists(st.sampled_from(_PATTERNS), min_size=1, max_size=3, unique=True),
+    area=st.none() | st.frozensets(st.sampled_from((5, 6, 7))),
+)
+@settings(max_examples=500, deadline=None)
+def test_the_manifest_walk_counts_what_the_subscriptions_match(recs, subs, area):
+    """:meth:`Inbox.wanted` skips the records of types and ids no subscription can match by
+    bisection; what it counts is the plain rule's, record by record, for any subscriptions
+    (wildcards over the id, over other chunks, exact ids) and any area."""
+    from fleet.runtime.inbox import Inbox
+
+    node = EchoNode(0)
+    node.subscriptions = tuple(subs)
+    inbox = Inbox(node, _SCENARIO, FakeBus())
+    manifest = rm.merge([tuple(recs)])
+    got = inbox._walk(manifest, area)  # area: the cell ids of the node's area
+    assert got == _wanted_by_rule(inbox, manifest, area)
+    assert inbox._walk(manifest, area) == got  # and again, from the caches

@@ -17,7 +17,7 @@ subscriptions change is discarded (and counted), so what the node hears is what
 
 from __future__ import annotations
 
-from collections import Counter
+from bisect import bisect_left
 from typing import Any
 
 from fleet import nodes
@@ -31,6 +31,8 @@ AREA_IDS_CACHE_MAX = 16  # areas whose cell ids are kept: a robot's area changes
 # the cache is cleared beyond this rather than grown without bound
 WANTED_CACHE_MAX = 64  # (manifest, area) pairs whose wanted entries are kept: a run has a
 # handful of distinct manifests and areas; cleared beyond this
+ALL_IDS = "all"  # Inbox._type_interest: every robot id of a message type
+UNNAMED_ID = 1 << 40  # a robot id no subscription names: matching it means a wildcard over the id
 MISSING_SHOWN = 8  # a stall log names at most this many topics still short of their count
 
 
@@ -42,6 +44,7 @@ class Inbox:
         self._wants_cache: dict[str, bool] = {}
         self._wanted_cache: dict[Any, list[tuple[str, int]]] = {}
         self._record_topic: dict[tuple[int, int], str | None] = {}  # (type, id) -> its topic, if wanted
+        self._interest: dict[int, Any] = {}  # type id -> the robot ids of it this node may want
         self._area_ids: dict[frozenset[Any], frozenset[int]] = {}  # area -> its cell ids
         self.bins: dict[int, dict[str, list[Any]]] = {}  # stamp -> topic -> messages, in arrival order
         self.initial = [msg for msg in nodes.initial_inbox(s) if self.wants(m.topic_of(msg))]
@@ -93,7 +96,7 @@ class Inbox:
 
     def wanted(self, manifest: Manifest, k: int) -> list[tuple[str, int]]:
         """The (topic, count) entries of tick ``k``'s manifest this node subscribes to, in its
-        area (cached: a run has a handful of distinct manifests and areas)."""
+        area, in manifest order (cached: a small run has a handful of distinct manifests)."""
         area = self.area_for(k) if self.area_for is not None else None
         w = self._wanted_cache.get((manifest, area))
         if w is None:
@@ -102,20 +105,54 @@ class Inbox:
                 if len(self._area_ids) > AREA_IDS_CACHE_MAX:
                     self._area_ids.clear()
                 ids = self._area_ids[area] = frozenset(cell_id(c) for c in area)
-            counts: Counter[str] = Counter()
-            topics = self._record_topic
-            for typ, rid, cell, c in manifest:
-                topic = topics.get((typ, rid), "")
-                if topic == "":
-                    t = manifest_topic(typ, rid)
-                    topic = topics[(typ, rid)] = t if self.wants(t) else None
-                if topic is not None and (ids is None or cell < 0 or cell in ids):
-                    counts[topic] += c
-            w = list(counts.items())
+            w = self._walk(manifest, ids)
             if len(self._wanted_cache) > WANTED_CACHE_MAX:
                 self._wanted_cache.clear()
             self._wanted_cache[(manifest, area)] = w
         return w
+
+    def _walk(self, manifest: Manifest, ids: frozenset[int] | None) -> list[tuple[str, int]]:
+        """:meth:`wanted` uncached. The manifest is sorted by (type, robot id, cell), so the
+        records of a type this node never subscribes to (most of a large run's: every robot's
+        truth and telemetry, the others' fixes) are skipped by bisection, not read."""
+        counts: dict[str, int] = {}
+        topics = self._record_topic
+        i, n = 0, len(manifest)
+        while i < n:
+            typ = manifest[i][0]
+            end = bisect_left(manifest, (typ + 1,), i)
+            which = self._type_interest(typ)
+            if which is not None:  # every id of the type, or these ids
+                if which == ALL_IDS:
+                    block: Any = manifest[i:end]
+                else:
+                    block = []
+                    for rid in which:
+                        j = bisect_left(manifest, (typ, rid), i, end)
+                        while j < end and manifest[j][1] == rid:
+                            block.append(manifest[j])
+                            j += 1
+                if ids is not None:  # a spatial type's states from outside the area: not waited for
+                    block = [r for r in block if r[2] < 0 or r[2] in ids]
+                for _, rid, cell, c in block:
+                    topic = topics.get((typ, rid), "")
+                    if topic == "":
+                        t = manifest_topic(typ, rid)
+                        topic = topics[(typ, rid)] = t if self.wants(t) else None
+                    if topic is not None:
+                        counts[topic] = counts.get(topic, 0) + c
+            i = end
+        return list(counts.items())
+
+    def _type_interest(self, typ: int) -> Any:
+        """Which robot ids of message type ``typ`` this node may subscribe to: ``None`` (none),
+        :data:`ALL_IDS` (every one, or it cannot tell), or a sorted tuple of the ids its
+        patterns name; worked out once per type. Every record of those ids is still matched
+        against the subscriptions one by one (:meth:`_walk`): this only skips the others."""
+        got = self._interest.get(typ, Ellipsis)
+        if got is Ellipsis:
+            got = self._interest[typ] = _interest(m.type_by_id(typ).TOPIC, self.node.subscriptions)
+        return got
 
     def inputs(self, t: Any) -> list[Any] | None:
         """Tick ``t.tick``'s inbox if every message its manifest promises is here, else None."""
@@ -156,3 +193,22 @@ class Inbox:
     def rest(self) -> list[Any]:
         """Everything still here, whatever its stamp (an observer's look after the last tick)."""
         return nodes.canonical([msg for st in sorted(self.bins) for msgs in self.bins[st].values() for msg in msgs])
+
+
+def _interest(template: str, patterns: tuple[str, ...]) -> Any:
+    """:meth:`Inbox._type_interest` for a topic template and subscription patterns."""
+    if "{robot_id}" not in template:
+        return ALL_IDS if any(keys.matches(p, template) for p in patterns) else None
+    chunks = template.split("/")
+    if "{robot_id}" not in chunks:  # the id is part of a chunk: no shortcut
+        return ALL_IDS
+    j = chunks.index("{robot_id}")
+    named: set[int] = set()
+    for p in patterns:
+        if keys.matches(p, template.format(robot_id=UNNAMED_ID)) or "**" in p:
+            return ALL_IDS  # a wildcard over the id (or one this cannot read)
+        pc = p.split("/")
+        if len(pc) == len(chunks) and pc[j].isdigit() and keys.matches(p, template.format(robot_id=int(pc[j]))):
+            named.add(int(pc[j]))  # robot ids are non-negative (fleet.wire.limits)
+    return tuple(sorted(named)) or None
+

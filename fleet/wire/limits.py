@@ -141,11 +141,12 @@ def check(msg: Any, lim: RunLimits) -> str | None:
                 if len(_GOOD) >= GOOD_RUNS_MAX:  # a process checks for one run; tests make many
                     _GOOD.clear()
                 good = _GOOD[lim] = set()
-            for rec in recs:
-                if rec not in good:
-                    if not _record_ok(lim, rec):
-                        return f"manifest record {rec}"
-                    good.add(rec)
+            if good.issuperset(recs):  # the common case, in one C loop
+                continue
+            for rec in sorted(set(recs).difference(good)):  # the few new ones (in C too)
+                if not _record_ok(lim, rec):
+                    return f"manifest record {rec}"
+                good.add(rec)
     if p.hist and any(b < 0 or c < 0 for b, c in msg.latency_hist_ms):
         return "a negative latency bin or count"
     for name in p.tuples:

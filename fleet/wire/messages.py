@@ -166,10 +166,11 @@ class _Codec:
         recs = self.tails.get(tail)
         if recs is None:
             recs = tuple(self.rec.iter_unpack(tail)) if count else ()
-            for r in recs:
-                for i in self.rec_float_idx:
-                    if not math.isfinite(r[i]):
-                        raise DecodeError(f"{self.cls.__name__}.{self.tail} holds a non-finite number")
+            if self.rec_float_idx:  # a manifest has none: its hundreds of records are not walked
+                for r in recs:
+                    for i in self.rec_float_idx:
+                        if not math.isfinite(r[i]):
+                            raise DecodeError(f"{self.cls.__name__}.{self.tail} holds a non-finite number")
             if len(self.tails) >= TAILS_CACHE_MAX:
                 self.tails.clear()
             self.tails[tail] = recs

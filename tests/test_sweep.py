@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import os
 import json
 import signal
 import subprocess
@@ -126,3 +127,58 @@ def test_a_sweep_over_zenoh_equals_the_same_sweep_in_process(tmp_path):
     assert [r["summary"]["transport"] for r in z] == ["zenoh", "zenoh"]
     assert [r["summary"]["trajectory_sha256"] for r in z] == [r["summary"]["trajectory_sha256"] for r in i]
     assert len(list((tmp_path / "z" / "runs").glob("*/nodes.json"))) == 2  # each run's own directory
+
+
+def _children(pid: int) -> set[int]:
+    try:
+        return {int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()}
+    except OSError:
+        return set()
+
+
+def _cmdline(pid: int) -> bytes:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return b""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def test_sigterm_stops_a_sweep_and_its_workers(tmp_path):
+    """SIGTERM to the sweep alone (not its process group, as a service manager or a job
+    scheduler sends it): exit code 143, and the workers with their runs in flight stop too,
+    instead of running on after their parent."""
+    out = tmp_path / "t"
+    cmd = [sys.executable, "-m", "fleet.cli", "sweep", "ch4-flock-30", "--set", "run.robots=30", "--set", "run.duration_s=600"]
+    cmd += ["--set", "radio.loss=0,0.1,0.2", "--seeds", "0", "--jobs", "2", "--out", str(out)]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    workers: set[int] = set()
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and len(workers) < 2:  # the pool's two workers
+            workers = {c for c in _children(proc.pid) if b"spawn_main" in _cmdline(c)}
+            time.sleep(0.2)
+        assert len(workers) >= 2, "the sweep never started its workers"
+        time.sleep(2.0)  # into their runs (a 600 s run of 30 robots takes minutes)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=120)
+        assert proc.returncode == 143, err
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and any(_alive(w) for w in workers):
+            time.sleep(0.2)
+        assert not any(_alive(w) for w in workers), "a worker outlived the sweep"
+        assert not (out / sw.RUNS_FILE).exists() or not (out / sw.RUNS_FILE).read_text().strip()  # nothing half-done
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        for w in workers:
+            if _alive(w):
+                os.kill(w, signal.SIGKILL)

@@ -19,6 +19,8 @@ import itertools
 import json
 import math
 import multiprocessing
+import os
+import signal
 import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -30,9 +32,12 @@ from fleet import scenario as sc
 from fleet.analysis import summary as report
 from fleet.recording import node as recorder_node
 from fleet.runtime import inproc, launcher
+from fleet.runtime.host import EXIT_STOPPED as EXIT_TERMINATED
+from fleet.runtime.host import die_with_parent
 from fleet.runtime.rundir import new_run_dir
 
 RUNS_FILE = "runs.jsonl"
+WORKER_EXIT_S = 30.0  # a stopped sweep: how long a worker (a Zenoh run's launcher stopping its nodes) may take to exit
 # keys of a run's summary that describe the machine, not the science: left out of the
 # table and of the comparison of a resumed sweep
 MACHINE_KEYS = ("wall_s", "real_time_factor")
@@ -200,20 +205,51 @@ def run_all(
             finished(key, run_one(ref, over, seed, transport, _run_dir(out, key, transport)))
     else:
         ctx = multiprocessing.get_context("spawn")  # a fresh interpreter per worker: nothing forked mid-state
-        with ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=ctx) as pool:
+        pool = ProcessPoolExecutor(
+            max_workers=min(jobs, len(todo)), mp_context=ctx, initializer=die_with_parent, initargs=(os.getpid(),)
+        )
+        old_term = signal.signal(signal.SIGTERM, _terminated)
+        try:
             pending = {
                 pool.submit(run_one, ref, over, seed, transport, _run_dir(out, key, transport)): key for key, over, seed in todo
             }
-            try:
-                while pending:
-                    ready, _ = wait(pending, return_when=FIRST_COMPLETED)
-                    for fut in ready:
-                        finished(pending.pop(fut), fut.result())
-            except BaseException:
-                for fut in pending:
-                    fut.cancel()
-                raise
+            while pending:
+                ready, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in ready:
+                    finished(pending.pop(fut), fut.result())
+        except BaseException as exc:  # Ctrl-C, SIGTERM, a failed run: the runs in flight are stopped, not awaited
+            _stop_workers(pool)
+            if isinstance(exc, _Terminated):
+                raise SystemExit(EXIT_TERMINATED) from None
+            raise
+        else:
+            pool.shutdown()
+        finally:
+            signal.signal(signal.SIGTERM, old_term)
     return {key: done[key] for key, _, _ in jobs_list}
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM while a sweep's workers run: unwound like Ctrl-C, exit code 143."""
+
+
+def _terminated(signum: int, frame: Any) -> None:
+    raise _Terminated
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """Cancel what has not started and SIGTERM the workers (a Zenoh run's launcher stops its
+    nodes on it); what they finished is in ``runs.jsonl`` already, a resumed sweep runs the rest."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())  # CPython's pool keeps them here
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        if p.is_alive():
+            p.terminate()
+    for p in procs:
+        p.join(WORKER_EXIT_S)
+        if p.is_alive():
+            p.kill()
+            p.join()
 
 
 def _run_dir(out: Path, key: str, transport: str) -> Path | None:

@@ -416,3 +416,54 @@ def test_a_child_still_working_at_the_end_is_waited_for_and_an_idle_one_is_not(t
     assert busy.exit_code == 0  # it finished its work: not killed
     assert idle.exit_code == -signal.SIGTERM
     assert took < 30.0
+
+
+def test_forked_nodes_wait_at_the_gate_until_the_launcher_opens_it():
+    """Nodes forked before the router opens wait on the launcher's gate (no zenoh.open
+    retries meanwhile); opening it lets every one through, and a node forked after that
+    passes at once."""
+    from fleet.runtime.children import Gate
+
+    gate = Gate()
+    r, w = os.pipe()
+    pids = []
+    try:
+        for i in range(3):
+            pid = os.fork()
+            if pid == 0:  # a node: wait, then say so
+                try:
+                    os.close(r)
+                    gate.wait()
+                    os.write(w, bytes([i]))
+                finally:
+                    os._exit(0)
+            pids.append(pid)
+        os.set_blocking(r, False)
+        time.sleep(0.5)
+        with pytest.raises(BlockingIOError):  # all three still at the gate
+            os.read(r, 8)
+        gate.open()
+        os.set_blocking(r, True)
+        got = b""
+        while len(got) < 3:
+            got += os.read(r, 8)
+        assert sorted(got) == [0, 1, 2]
+        pid = os.fork()
+        if pid == 0:
+            try:
+                gate.wait()
+                os.write(w, b"x")
+            finally:
+                os._exit(0)
+        pids.append(pid)
+        assert os.read(r, 1) == b"x"
+    finally:
+        for pid in pids:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            os.waitpid(pid, 0)
+        gate.close()
+        os.close(r)
+        os.close(w)

@@ -90,3 +90,23 @@ def test_replace_validates_like_a_file():
     assert s.replace(run={"robots": 5}).run.robots == 5
     with pytest.raises(sc.ScenarioError):
         s.replace(radio={"loss": -0.1})
+
+
+def test_start_poses_meet_the_separation_and_are_kept_per_scenario_and_seed():
+    """Every robot starts ``init_min_separation_m`` from the others and clear of the target;
+    the placement is computed once per (scenario, seed) and handed out as a fresh list."""
+    import math
+
+    from fleet.nodes import robot
+
+    s = sc.load("ch4-flock-30")
+    a = robot.initial_poses(s, 3)
+    assert len(a) == s.run.robots and a == robot._place(s, 3)  # the kept list is the placement
+    tx, ty = s.target.start_xy_m
+    for i, (x, y, _) in enumerate(a):
+        assert math.hypot(x - tx, y - ty) >= s.arena.init_min_target_distance_m
+        assert all(math.hypot(x - u, y - v) >= s.arena.init_min_separation_m for u, v, _ in a[:i])
+    a.clear()  # a caller's list is its own
+    assert robot.initial_poses(s, 3) == robot._place(s, 3) != robot.initial_poses(s, 4)
+    bigger = s.replace(run={"robots": 40})
+    assert len(robot.initial_poses(bigger, 3)) == 40  # another scenario, another placement

@@ -36,12 +36,27 @@ from fleet.wire.messages import PoseFix
 STATS_EVERY_S = 1.0
 
 
+_POSES: dict[tuple[Scenario, int], tuple[tuple[float, float, float], ...]] = {}
+POSES_CACHE_MAX = 8
+
+
 def initial_poses(s: Scenario, seed: int) -> list[tuple[float, float, float]]:
     """Random starting poses, ``init_min_separation_m`` apart and clear of the target.
 
     Uniform in the arena's start box, heading uniform in (-pi, pi], by rejection sampling
-    (the same list in every process for a given scenario and seed).
+    (the same list in every process for a given scenario and seed). Kept per (scenario,
+    seed): placing 100 robots takes ~25 ms, and every robot needs its own pose; the launcher
+    places them once (its collector) and the nodes it forks inherit the list.
     """
+    got = _POSES.get((s, seed))
+    if got is None:
+        if len(_POSES) >= POSES_CACHE_MAX:
+            _POSES.clear()
+        got = _POSES[(s, seed)] = tuple(_place(s, seed))
+    return list(got)
+
+
+def _place(s: Scenario, seed: int) -> list[tuple[float, float, float]]:
     rng = streams.initial_poses(seed)
     a = s.arena
     tx, ty = s.target.start_xy_m

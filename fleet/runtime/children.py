@@ -74,6 +74,36 @@ class Child:
         return self.gone_at is not None if self.popen is None else self.popen.poll() is not None
 
 
+class Gate:
+    """Shut while the launcher forks its nodes, opened once its router listens: a forked node
+    waits on it (a pipe's read end, at EOF when the launcher closes the write end) instead of
+    retrying ``zenoh.open``. A failed open costs ~1.4 ms of CPU; 100 nodes retrying every 50 ms
+    while the others were still being forked took the CPU the forking needed."""
+
+    def __init__(self) -> None:
+        self.r, self.w = os.pipe()
+
+    def open(self) -> None:
+        """Let every node through (and any forked later: they find it open). Idempotent."""
+        if self.w >= 0:
+            os.close(self.w)
+            self.w = -1
+
+    def close(self) -> None:
+        self.open()
+        if self.r >= 0:
+            os.close(self.r)
+            self.r = -1
+
+    def wait(self) -> None:
+        """In a forked node: drop its copy of the write end, then wait until the launcher opens it."""
+        if self.w >= 0:
+            os.close(self.w)
+        while os.read(self.r, 1):
+            pass
+        os.close(self.r)
+
+
 class Forked:
     """A child forked from the launcher, with the part of ``Popen``'s interface we use."""
 
@@ -108,7 +138,7 @@ class Forked:
         self.send_signal(signal.SIGKILL)
 
 
-def spawn(child: Child, run_dir: Path, s: Any, method: str, restart: dict | None = None) -> None:
+def spawn(child: Child, run_dir: Path, s: Any, method: str, restart: dict | None = None, gate: Gate | None = None) -> None:
     """Start a node process in its own process group, logging to its file.
 
     ``fork`` (default): fork the launcher, which has every module imported and the scenario
@@ -117,6 +147,7 @@ def spawn(child: Child, run_dir: Path, s: Any, method: str, restart: dict | None
     (``python -m fleet.runtime.host``) that imports and validates everything itself, ~2 s of
     CPU per process on this machine. ``restart`` (a process started in the middle of the run,
     :func:`fleet.runtime.host.host_main`): always ``exec``, since the launcher's Zenoh session is open.
+    ``gate``: a forked child connects only once it is open (:class:`Gate`).
     """
     if method == "exec" or restart is not None:
         cmd = [
@@ -142,7 +173,7 @@ def spawn(child: Child, run_dir: Path, s: Any, method: str, restart: dict | None
     parent = os.getpid()
     pid = os.fork()
     if pid == 0:  # the child: never returns
-        host.run_forked(run_dir, child.kind, child.index, parent, child.log_path, s)
+        host.run_forked(run_dir, child.kind, child.index, parent, child.log_path, s, gate)
     child.popen = Forked(pid)  # type: ignore[assignment]
 
 

@@ -356,12 +356,16 @@ class Host:
         )
 
 
-def host_main(run_dir: Path, kind: str, index: int, parent_pid: int, s: Any = None, restart: dict | None = None) -> int:
+def host_main(
+    run_dir: Path, kind: str, index: int, parent_pid: int, s: Any = None, restart: dict | None = None, gate: Any = None
+) -> int:
     """Build the node described by ``run_dir`` and run it; the process's exit code.
 
     ``s``: the scenario, if the caller has it already (a forked child inherits the
     launcher's validated copy); otherwise it is read from ``scenario.json``. ``restart``:
-    ``{"tick", "pose", "epoch_s", "rate"}`` of a process started in the middle of the run."""
+    ``{"tick", "pose", "epoch_s", "rate"}`` of a process started in the middle of the run.
+    ``gate``: the launcher's :class:`fleet.runtime.children.Gate` (a forked node), waited on
+    before connecting."""
     die_with_parent(parent_pid)
     try:  # the launcher (router, clock, collector) is everyone's critical path: it goes first
         os.nice(NODE_NICE)
@@ -391,6 +395,8 @@ def host_main(run_dir: Path, kind: str, index: int, parent_pid: int, s: Any = No
     # loop, so that the session is closed on the way out
     cred = auth.read_credential(auth.credential_path(run_dir, auth.user_of(node.name))) if cfg.get("auth") else None
     ca = Path(cfg["tls_ca"]) if cfg.get("tls_ca") else None
+    if gate is not None:  # the node is built: wait for the router instead of retrying to reach it
+        gate.wait()
     with transport.open_session(transport.client_config([cfg["endpoint"]], cred, ca), timeout_s=60.0) as session:
         stop = _Stop()
         secret = bytes.fromhex(cfg["secret"]) if cfg.get("secret") else None
@@ -417,7 +423,7 @@ def _set_name(name: str) -> None:
         pass
 
 
-def run_forked(run_dir: Path, kind: str, index: int, parent_pid: int, log_path: Path, s: Any) -> None:
+def run_forked(run_dir: Path, kind: str, index: int, parent_pid: int, log_path: Path, s: Any, gate: Any = None) -> None:
     """Entry point of a node forked from the launcher (before the launcher opened any Zenoh
     session): detach into its own process group, log to ``log_path``, run, ``_exit``."""
     global _T_START
@@ -434,7 +440,7 @@ def run_forked(run_dir: Path, kind: str, index: int, parent_pid: int, log_path: 
         os.dup2(fd, 2)
         os.close(fd)
         os.close(null)
-        rc = host_main(run_dir, kind, index, parent_pid, s)
+        rc = host_main(run_dir, kind, index, parent_pid, s, gate=gate)
     except SystemExit as exc:
         rc = exc.code if isinstance(exc.code, int) else 1
     except BaseException:

@@ -35,6 +35,7 @@ of the run and hands what the bus delivers to those parts (:meth:`Launcher.pump`
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import logging
 import os
@@ -46,7 +47,7 @@ from typing import Any
 from fleet import nodes
 from fleet import scenario as sc
 from fleet.runtime import RunError, auth, multihost, rundesc, transport
-from fleet.runtime.children import Child, process_age_s, quiet_logging, say, spawn, spawn_method, stop_children
+from fleet.runtime.children import Child, Gate, process_age_s, quiet_logging, say, spawn, spawn_method, stop_children
 from fleet.runtime.collector import Collector
 from fleet.runtime.drivers import ClockDriver
 from fleet.runtime.outcome import Outcome
@@ -200,13 +201,18 @@ class Launcher:
         )
         method = spawn_method()
         signals = self.sup.signals
+        gate = Gate()  # forked nodes connect once the router listens
         with signals.installed():
             try:
+                # what the launcher holds now is the nodes' to share: frozen, their garbage
+                # collections never write to it, so its pages are not copied into each of them
+                gc.freeze()
                 for c in self.children:  # before the router opens: no fork after zenoh.open
                     if signals.interrupted:
                         break
                     if not c.remote:
-                        spawn(c, self.run_dir, self.s, method)
+                        spawn(c, self.run_dir, self.s, method, gate=gate)
+                gc.unfreeze()
                 try:
                     router = transport.open_session(
                         transport.router_config(self.endpoints, self.dictionary, self.acl, self.tls), timeout_s=0.0
@@ -215,6 +221,8 @@ class Launcher:
                     raise RunError(
                         f"cannot open the Zenoh router on {', '.join(self.endpoints)}: {transport.error_text(exc)}"
                     ) from None
+                finally:
+                    gate.close()
                 with router as session:
                     self.bus = bus = transport.Bus(
                         session, self.run_id, self.s.radio.cell_m, transport.run_limits(self.s), self.secret
@@ -252,6 +260,7 @@ class Launcher:
                         stop_children(self.children)
                         self.progress.close()
             finally:
+                gate.close()  # (a fork that failed: the nodes forked before it may go and be stopped)
                 stop_children(self.children, 0.0, quiet=True)  # only if the router never opened
             # still under the handlers: a signal while the summary is made is counted, not fatal
             return self.collector.summarise(self.sup, self.bus, self.out)

@@ -29,7 +29,7 @@ from fleet.wire.runtime import Manifest, manifest_topic
 
 AREA_IDS_CACHE_MAX = 16  # areas whose cell ids are kept: a robot's area changes as it moves, so
 # the cache is cleared beyond this rather than grown without bound
-WANTED_CACHE_MAX = 64  # (manifest, area) pairs whose wanted entries are kept: a run has a
+WANTED_CACHE_MAX = 8  # (manifest, area) pairs whose wanted entries are kept: a small run has a
 # handful of distinct manifests and areas; cleared beyond this
 ALL_IDS = "all"  # Inbox._type_interest: every robot id of a message type
 UNNAMED_ID = 1 << 40  # a robot id no subscription names: matching it means a wildcard over the id

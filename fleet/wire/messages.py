@@ -90,7 +90,8 @@ def check_sender(topic: str, msg: Any) -> bool:
 
 
 _CODE = {float: "d", int: "q", bool: "?"}
-TAILS_CACHE_MAX = 64  # variable-length fields kept per message type (see _Codec.tails)
+TAILS_CACHE_MAX = 8  # variable-length fields kept per message type (see _Codec.tails): a small run's
+# manifests repeat from one tick to the next; a large run's differ every tick, and 64 of them held ~4 MB
 
 
 class _Codec:

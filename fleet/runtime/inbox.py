@@ -134,7 +134,7 @@ class Inbox:
                             j += 1
                 if ids is not None:  # a spatial type's states from outside the area: not waited for
                     block = [r for r in block if r[2] < 0 or r[2] in ids]
-                for _, rid, cell, c in block:
+                for _, rid, _, c in block:
                     topic = topics.get((typ, rid), "")
                     if topic == "":
                         t = manifest_topic(typ, rid)
@@ -211,4 +211,3 @@ def _interest(template: str, patterns: tuple[str, ...]) -> Any:
         if len(pc) == len(chunks) and pc[j].isdigit() and keys.matches(p, template.format(robot_id=int(pc[j]))):
             named.add(int(pc[j]))  # robot ids are non-negative (fleet.wire.limits)
     return tuple(sorted(named)) or None
-

@@ -164,10 +164,12 @@ class Host:
             log.warning("launcher %d is gone; exiting", self.parent_pid)
             self.stop.flag = True
 
-    def receive(self, timeout_s: float) -> None:
-        """Wait up to ``timeout_s`` for samples and file them: ticks, data by stamp."""
+    def receive(self, timeout_s: float, wake_only: bool = False) -> None:
+        """Wait up to ``timeout_s`` for samples and file them: ticks, data by stamp
+        (``wake_only``: ticks only, :meth:`fleet.runtime.transport.Bus.poll`'s; for a wait
+        whose data is read once the tick comes)."""
         t0 = time.perf_counter()
-        got = self.bus.poll(min(timeout_s, POLL_S))
+        got = self.bus.poll(min(timeout_s, POLL_S), wake_only=wake_only)
         self.wait_s += time.perf_counter() - t0
         if not got:
             self._check_parent()
@@ -256,8 +258,8 @@ class Host:
                     logged = True
                 self.receive(backoff)
                 backoff = min(2 * backoff, DATA_POLL_S[1])
-            else:
-                self.receive(POLL_S)
+            else:  # waiting for the next tick: its inputs are read once it is here
+                self.receive(POLL_S, wake_only=True)
 
     def _skip_missed(self) -> None:
         """A barrier member has one tick at a time: several queued means the clock went on
@@ -295,17 +297,20 @@ class Host:
         period = clock.period_s
         for k in range(self.first_tick, self.s.ticks):
             due = clock.due(k)
+            # until the tick is due only the clock is listened to; what arrived meanwhile is
+            # collected once, when the tick is due
             while (now := time.time()) < due and not self.stop.flag:
-                self.receive(due - now)
+                self.receive(due - now, wake_only=True)
                 if any(t.final for t in self.pending):
                     return
             if self.stop.flag:
                 return
+            self.receive(0.0)
             inbox = self.inbox.arrived(k)
             self.run_tick(k, [] if k == self.first_tick > 0 else inbox)
             self.final_tick = k + 1
             clock.ended(k, time.time())
-            self.receive(0.0)
+            self.receive(0.0, wake_only=True)  # a final tick?
             if any(t.final for t in self.pending):
                 return
         if self.observer:  # the last tick's messages are still on their way

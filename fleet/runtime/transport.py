@@ -368,20 +368,23 @@ class Bus:
 
     # -------------------------------------------------------------- receiving
 
-    def poll(self, timeout_s: float | None = 0.0) -> list[Received | Presence | Request]:
+    def poll(self, timeout_s: float | None = 0.0, wake_only: bool = False) -> list[Received | Presence | Request]:
         """Everything that has arrived (at most :data:`POLL_BUDGET` items; the rest waits for
         the next call), decoded and validated. If nothing has, wait up to ``timeout_s``
         (``None``: forever) for a *wake* item (see :meth:`subscribe`), then collect what
-        arrived meanwhile; data alone does not end the wait."""
+        arrived meanwhile; data alone does not end the wait. ``wake_only``: the wake items
+        only, the data channels left for a later call (a node that reads its data once a
+        tick starts passes over its ~15 channels once a tick, not at every wait)."""
         out: list[Received | Presence | Request] = []
-        self._drain(out)
+        if not wake_only:
+            self._drain(out)
         try:
             if out or not timeout_s:
                 item = self._q.get_nowait()
             else:
                 item = self._q.get(timeout=timeout_s)
         except queue.Empty:
-            if not out and timeout_s:
+            if not out and timeout_s and not wake_only:
                 self._drain(out)
             return out
         while True:
@@ -397,7 +400,8 @@ class Bus:
                 item = self._q.get_nowait()
             except queue.Empty:
                 break
-        self._drain(out)
+        if not wake_only:
+            self._drain(out)
         return out
 
     def _drain(self, out: list[Any]) -> None:

@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
+from procs import still_running
 
 from fleet import cli
 from fleet import scenario as sc
@@ -143,14 +144,6 @@ def _cmdline(pid: int) -> bytes:
         return b""
 
 
-def _alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
-
-
 def test_sigterm_stops_a_sweep_and_its_workers(tmp_path):
     """SIGTERM to the sweep alone (not its process group, as a service manager or a job
     scheduler sends it): exit code 143, and the workers with their runs in flight stop too,
@@ -170,15 +163,11 @@ def test_sigterm_stops_a_sweep_and_its_workers(tmp_path):
         proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=120)
         assert proc.returncode == 143, err
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and any(_alive(w) for w in workers):
-            time.sleep(0.2)
-        assert not any(_alive(w) for w in workers), "a worker outlived the sweep"
+        assert not still_running(workers, 60), "a worker outlived the sweep"
         assert not (out / sw.RUNS_FILE).exists() or not (out / sw.RUNS_FILE).read_text().strip()  # nothing half-done
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-        for w in workers:
-            if _alive(w):
-                os.kill(w, signal.SIGKILL)
+        for w in still_running(workers):
+            os.kill(w, signal.SIGKILL)

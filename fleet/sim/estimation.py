@@ -128,16 +128,14 @@ def propagate(s: EstState, v: float, w: float, h: float, p: EstimatorParams) -> 
             pyt + b * ptt,
             ptt + qt,
         )
-    hist = s.history + (Odo(s.t, s.ox, s.oy, s.oth, vm, wm, h),)
-    if hist[0].t < s.t - p.history_s:
-        hist = hist[1:]
+    hist = extend_history(s.history, [Odo(s.t, s.ox, s.oy, s.oth, vm, wm, h)], p.history_s)
     return EstState(s.t + h, x, y, s.cth + oth, ox, oy, oth, s.cx, s.cy, s.cth, cc, cs, cov, hist, s.last_fix_t, s.rejected)
 
 
 def extend_history(history: tuple[Odo, ...], records: list[Odo], history_s: float) -> tuple[Odo, ...]:
-    """The history after :func:`propagate` has appended ``records`` one step at a time: each
-    record goes on the end and, after it, the oldest goes if it starts more than
-    ``history_s`` before the record does (several steps at once, for a compiled loop)."""
+    """The odometry history with ``records`` appended one step at a time: each record goes
+    on the end and, after it, the oldest goes if it starts more than ``history_s`` before the
+    record does (:func:`propagate` adds one a step; a compiled loop a tick's at once)."""
     hist, first = list(history), 0
     for rec in records:
         hist.append(rec)

@@ -102,10 +102,12 @@ def decide(p: RadioParams, seed: int, src: int, dst: int, seq: int, distance_m: 
             loss = ln.loss if ln.loss >= 0.0 else loss
             latency_ms = ln.latency_ms if ln.latency_ms >= 0.0 else latency_ms
             break
-    u = uniform(seed, streams.RADIO_LOSS, src, dst, seq)
-    if p.burst_len <= 1.0 or loss <= 0.0:
-        lost = u < loss
+    if loss <= 0.0:  # no draw: a draw depends on which message it is, not on how many came before
+        lost = False
+    elif p.burst_len <= 1.0:
+        lost = uniform(seed, streams.RADIO_LOSS, src, dst, seq) < loss
     else:
+        u = uniform(seed, streams.RADIO_LOSS, src, dst, seq)
         if bad:
             bad = u >= 1.0 / p.burst_len
         else:

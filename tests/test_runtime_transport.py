@@ -180,3 +180,32 @@ def test_a_flood_cannot_keep_poll_from_returning(fabric, monkeypatch):
         sizes.append(len(batch))
         got.extend(batch)
     assert [r.msg for r in got] == sent and max(sizes) <= 50
+
+
+class _Session:
+    """Stands for a zenoh.Session whose close gives up (as Zenoh's does after its timeout)."""
+
+    def __init__(self, fails: bool):
+        self.fails, self.closed = fails, 0
+
+    def close(self) -> None:
+        self.closed += 1
+        if self.fails:
+            raise zenoh.ZError("close operation timed out!")
+
+
+def test_a_close_that_times_out_is_a_log_line_and_errors_inside_still_propagate(caplog):
+    s = _Session(fails=True)
+    with tr.closing(s) as got:
+        assert got is s
+    assert s.closed == 1
+    assert [r.getMessage() for r in caplog.records] == ["closing the Zenoh session: close operation timed out!"]
+    s = _Session(fails=True)
+    with pytest.raises(KeyError):  # the error of the run, not the close's
+        with tr.closing(s):
+            raise KeyError("inside")
+    assert s.closed == 1
+    s = _Session(fails=False)
+    with tr.closing(s):
+        pass
+    assert s.closed == 1

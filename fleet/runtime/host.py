@@ -402,7 +402,8 @@ def host_main(
     ca = Path(cfg["tls_ca"]) if cfg.get("tls_ca") else None
     if gate is not None:  # the node is built: wait for the router instead of retrying to reach it
         gate.wait()
-    with transport.open_session(transport.client_config([cfg["endpoint"]], cred, ca), timeout_s=60.0) as session:
+    conf = transport.client_config([cfg["endpoint"]], cred, ca)
+    with transport.closing(transport.open_session(conf, timeout_s=60.0)) as session:
         stop = _Stop()
         secret = bytes.fromhex(cfg["secret"]) if cfg.get("secret") else None
         bus = transport.Bus(session, cfg["run"], s.radio.cell_m, transport.run_limits(s), secret)

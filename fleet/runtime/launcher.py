@@ -223,7 +223,7 @@ class Launcher:
                     ) from None
                 finally:
                     gate.close()
-                with router as session:
+                with transport.closing(router) as session:
                     self.bus = bus = transport.Bus(
                         session, self.run_id, self.s.radio.cell_m, transport.run_limits(self.s), self.secret
                     )

@@ -284,7 +284,7 @@ class Remote:
         def on_token(sample: Any) -> None:
             events.put((str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
 
-        with session:
+        with transport.closing(session):
             _sub = session.liveliness().declare_subscriber(
                 keys.liveliness_pattern(info.run),  # noqa: F841
                 zenoh.handlers.Callback(on_token),

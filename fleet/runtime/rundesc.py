@@ -225,7 +225,7 @@ def _fetch(endpoint: str, timeout_s: float, cred: Any = None, ca_pem: str | None
             else "is the router side running? give --join FILE, its join.json"
         )
         return {"error": f"no router answers at {endpoint} or it refused this side (waited {timeout_s:g} s; {why})"}
-    with session:
+    with transport.closing(session):
         payload = None
         while payload is None:
             left = deadline - time.monotonic()

@@ -20,6 +20,7 @@ A sample that does not decode, does not belong on its key or has a bad stamp is 
 from __future__ import annotations
 
 import base64
+import contextlib
 import hmac
 import json
 import logging
@@ -30,7 +31,7 @@ import socket
 import struct
 import time
 from collections import Counter, OrderedDict
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from hashlib import blake2b
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -132,8 +133,8 @@ def error_text(exc: BaseException) -> str:
 def open_session(conf: zenoh.Config, timeout_s: float = 10.0) -> zenoh.Session:
     """``zenoh.open`` that retries while the router is not reachable yet (clients fail at once).
 
-    Use it as ``with open_session(conf) as session:``: an unclosed session with callback
-    subscribers keeps the interpreter from exiting.
+    Use it as ``with closing(open_session(conf)) as session:``: an unclosed session with
+    callback subscribers keeps the interpreter from exiting.
     """
     zenoh_logging()
     deadline = time.monotonic() + timeout_s
@@ -144,6 +145,20 @@ def open_session(conf: zenoh.Config, timeout_s: float = 10.0) -> zenoh.Session:
             if time.monotonic() > deadline:
                 raise
             time.sleep(0.05)
+
+
+@contextlib.contextmanager
+def closing(session: zenoh.Session) -> Iterator[zenoh.Session]:
+    """``with closing(session) as session:``, as ``with session:`` but a close that fails
+    (Zenoh gives up closing after a timeout, seen with 100 clients at once) is one line of
+    log, not an exception: what the run had to say was said before it."""
+    try:
+        yield session
+    finally:
+        try:
+            session.close()
+        except zenoh.ZError as exc:
+            log.warning("closing the Zenoh session: %s", error_text(exc))
 
 
 def key(run: str, topic: str) -> str:
@@ -595,5 +610,5 @@ def send_control(
     The launcher re-publishes it on the message's own topic inside the lockstep barrier, so
     every subscriber applies it at the same tick.
     """
-    with open_session(client_config([connect], cred, ca), timeout_s=2.0) as session:
+    with closing(open_session(client_config([connect], cred, ca), timeout_s=2.0)) as session:
         session.put(key(run, keys.request_topic(m.topic_of(msg))), m.encode(msg), attachment=request_at(at_s))

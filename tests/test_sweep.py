@@ -171,3 +171,30 @@ def test_sigterm_stops_a_sweep_and_its_workers(tmp_path):
             proc.wait()
         for w in still_running(workers):
             os.kill(w, signal.SIGKILL)
+
+
+def test_in_process_sweep_workers_end_with_their_parent_even_killed():
+    """``inproc.sweep`` (the claims benchmark's and the pins' pool): SIGKILL of the parent,
+    which can run no clean-up, still ends its workers and their runs in flight."""
+    code = (
+        "from fleet.runtime import inproc\n"
+        "inproc.sweep([('ch4-flock-30', {'run': {'duration_s': 600.0}}, s) for s in (0, 1)], workers=2)\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, start_new_session=True)
+    workers: set[int] = set()
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and len(workers) < 2:
+            workers = {c for c in _children(proc.pid) if b"spawn_main" in _cmdline(c)}
+            time.sleep(0.2)
+        assert len(workers) >= 2, "the sweep never started its workers"
+        time.sleep(2.0)  # into their runs
+        proc.kill()
+        proc.wait()
+        assert not still_running(workers, 60), "a worker outlived its killed parent"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        for w in still_running(workers):
+            os.kill(w, signal.SIGKILL)

@@ -79,10 +79,10 @@ def _floor_robot(
     i: int, endpoint: str, run: str, cell: Any, area: Any, ticks: int, s: Any, pay: dict[str, bytes], out: Path
 ) -> None:
     """One floor process (forked): a robot's pattern, no control; writes its numbers to ``out``."""
-    from fleet.runtime import host
+    from fleet.runtime import die_with_parent, host
 
     os.environ["ZENOH_RUNTIME"] = host.NODE_ZENOH_RUNTIME
-    host.die_with_parent(os.getppid())
+    die_with_parent(os.getppid())
     try:
         os.nice(host.NODE_NICE)
     except OSError:

@@ -42,10 +42,10 @@ WARMUP = 20  # pings not counted (first samples set up routes)
 
 def _peer(role: int, mode: str, endpoint: str, run: str, pings: int, out: Path, secret: bytes) -> None:
     """One side (forked): role 0 pings and writes the round trips, role 1 echoes."""
-    from fleet.runtime import host
+    from fleet.runtime import die_with_parent, host
 
     os.environ["ZENOH_RUNTIME"] = host.NODE_ZENOH_RUNTIME
-    host.die_with_parent(os.getppid())
+    die_with_parent(os.getppid())
     import zenoh
 
     from fleet.runtime import transport

@@ -31,9 +31,8 @@ from typing import Any
 from fleet import scenario as sc
 from fleet.analysis import summary as report
 from fleet.recording import node as recorder_node
-from fleet.runtime import inproc, launcher
+from fleet.runtime import die_with_parent, inproc, launcher
 from fleet.runtime.host import EXIT_STOPPED as EXIT_TERMINATED
-from fleet.runtime.host import die_with_parent
 from fleet.runtime.rundir import new_run_dir
 
 RUNS_FILE = "runs.jsonl"

@@ -14,7 +14,28 @@ access control, TLS). The runtime builds nodes only through
 :mod:`fleet.nodes` and never names a node kind.
 """
 
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import sys
+
+PR_SET_PDEATHSIG = 1  # prctl(2): a signal when the parent dies
+
 
 class RunError(Exception):
     """A run that cannot start or go on (a taken port, an uncreatable directory, a refused
     remote side); the message is one line, fit for a terminal."""
+
+
+def die_with_parent(parent_pid: int) -> None:
+    """Get SIGTERM when process ``parent_pid`` (the launcher, a sweep) dies, even by SIGKILL;
+    exit now if it is already gone. For every process the fleet starts (nodes, workers)."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    except (OSError, AttributeError):  # not Linux: the parent-pid check below still works
+        pass
+    if os.getppid() != parent_pid:
+        sys.exit(0)

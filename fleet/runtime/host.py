@@ -60,7 +60,7 @@ from fleet import (
     nodes,
     scenario,
 )
-from fleet.runtime import auth, transport
+from fleet.runtime import auth, die_with_parent, transport
 from fleet.runtime.clock import Realtime
 from fleet.runtime.inbox import Inbox
 from fleet.runtime.outbox import Outbox
@@ -71,7 +71,6 @@ from fleet.wire.runtime import NodeReport, Tick
 
 log = logging.getLogger("fleet.runtime.host")
 
-PR_SET_PDEATHSIG = 1  # prctl(2): a signal when the parent dies
 PR_SET_NAME = 15  # prctl(2): the thread's name, as top and ps -o comm show it
 TASK_COMM_LEN = 16  # the kernel keeps this many bytes of it, the final NUL included
 NODE_NICE = 5  # node processes run this much nicer than the launcher
@@ -87,17 +86,6 @@ OBSERVER_TAIL_PERIODS = 2  # realtime, after the last tick: an observer listens 
 # for that tick's messages, still on their way
 MIN_WAIT_S = 1e-4  # shortest wait of that tail: a positive timeout, never a non-blocking look
 EXIT_STOPPED = 143  # exit code when SIGTERM/SIGINT ended the loop: 128 + SIGTERM, as the shell reports it
-
-
-def die_with_parent(parent_pid: int) -> None:
-    """Get SIGTERM when the launcher dies (even by SIGKILL); exit now if it is already gone."""
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
-    except (OSError, AttributeError):  # not Linux: the parent-pid check below still works
-        pass
-    if os.getppid() != parent_pid:
-        sys.exit(0)
 
 
 def pss_mb() -> float:

@@ -18,6 +18,7 @@ from concurrent.futures import ProcessPoolExecutor
 from fleet import nodes, scenario
 from fleet.analysis import metrics
 from fleet.analysis.record import Record
+from fleet.runtime import die_with_parent
 from fleet.scenario import Scenario
 from fleet.wire import keys
 from fleet.wire import messages as m
@@ -107,5 +108,7 @@ def sweep(jobs: list[tuple[str, dict | None, int]], workers: int | None = None, 
     if workers == 1 or len(jobs) == 1:
         return [one(*job) for job in jobs]
     ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
+    with ProcessPoolExecutor(
+        max_workers=min(workers, len(jobs)), mp_context=ctx, initializer=die_with_parent, initargs=(os.getpid(),)
+    ) as pool:  # a worker ends with this process, even if it is killed
         return list(pool.map(one, *zip(*jobs)))

@@ -26,9 +26,8 @@ import zenoh
 
 from fleet import plugins
 from fleet import scenario as sc
-from fleet.runtime import RunError, transport
+from fleet.runtime import RunError, die_with_parent, transport
 from fleet.runtime.children import zenoh_threads
-from fleet.runtime.host import die_with_parent
 from fleet.wire import keys
 from fleet.wire import messages as m
 

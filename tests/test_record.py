@@ -4,13 +4,17 @@ run's record keeps every array, fix ages included."""
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
+import pytest
 
 from fleet import scenario as sc
 from fleet.analysis import summary as report
 from fleet.analysis.estimation import estimation_summary
-from fleet.analysis.record import Record, newest_stats
+from fleet.analysis.record import FLOATS_PER_ROBOT_TICK, Record, fits, newest_stats
 from fleet.runtime import inproc
 from fleet.wire import messages as m
 
@@ -59,3 +63,23 @@ def test_the_final_radio_report_wins():
     assert newest_stats(None, a) is a and newest_stats(a, b) is b and newest_stats(b, a) is b
     assert newest_stats(b, final) is final and newest_stats(final, b) is final
     assert np.isfinite(a.sent)
+
+
+def test_a_record_that_would_not_fit_in_memory_is_refused_before_the_run():
+    s = sc.load("ch4-flock-30")
+    need = (s.ticks + 1) * s.run.robots * FLOATS_PER_ROBOT_TICK * 8
+    fits(s, memory_bytes=2 * need)  # exactly half: fits
+    with pytest.raises(sc.ScenarioError, match=r"run.duration_s = 60 s with 30 robots: the run's record would need"):
+        fits(s, memory_bytes=2 * need - 1)
+    fits(s)  # the default scenario on this machine
+
+
+def test_a_run_too_long_for_this_machine_is_a_one_line_error_and_creates_nothing(tmp_path):
+    root = Path(__file__).resolve().parents[1]
+    for transport in ("zenoh", "inproc"):
+        out = tmp_path / transport
+        cmd = [sys.executable, str(root / "launch.py"), "--duration-s", "1e12", "--transport", transport, "--out", str(out)]
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2, r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1 and "PiB" in r.stderr and "Traceback" not in r.stderr
+        assert not out.exists()

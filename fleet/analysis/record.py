@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -11,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from fleet import plugins
-from fleet.scenario import Scenario
+from fleet.scenario import Scenario, ScenarioError
 from fleet.wire import keys
 from fleet.wire import messages as m
 
@@ -34,6 +35,34 @@ def recorded_patterns() -> tuple[str, ...]:
     plugins.load()
     own = tuple(keys.pattern(cls.TOPIC) for cls in _OBSERVERS)
     return (keys.ROBOT_TRUTH, keys.ROBOT_TELEMETRY, keys.TARGET, keys.ROBOT_STATS, *own)
+
+
+FLOATS_PER_ROBOT_TICK = 18  # truth 5, sim 5, cmd 4, est 3, fix age 1 (the arrays of Record.empty)
+
+
+def _size(n_bytes: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if n_bytes < 1024 or unit == "PiB":
+            return f"{n_bytes:.3g} {unit}"
+        n_bytes /= 1024
+    return ""
+
+
+def fits(s: Scenario, memory_bytes: float | None = None) -> None:
+    """Raise :class:`ScenarioError` (one line) if the record of a run of ``s`` (every robot's
+    state at every tick, in memory until the end) would take more than half of this machine's
+    memory (or of ``memory_bytes``): a run that would die of it after starting."""
+    if memory_bytes is None:
+        try:
+            memory_bytes = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+        except (ValueError, OSError, AttributeError):  # not POSIX: nothing to compare with
+            return
+    need = (s.ticks + 1) * s.run.robots * FLOATS_PER_ROBOT_TICK * 8
+    if need > memory_bytes / 2:
+        raise ScenarioError(
+            f"run.duration_s = {s.run.duration_s:g} s with {s.run.robots} robots: the run's record would need "
+            f"{_size(need)}, more than half of this machine's {_size(memory_bytes)}; shorten the run or use fewer robots"
+        )
 
 
 @dataclass
@@ -73,6 +102,7 @@ class Record:
     @classmethod
     def empty(cls, s: Scenario, initial: list[tuple[float, float, float]], target0: m.TargetState) -> "Record":
         T, N = s.ticks + 1, s.run.robots
+        fits(s)
         nan = lambda *shape: np.full(shape, np.nan)  # noqa: E731
         r = cls(s, nan(T, N, 5), nan(T, N, 5), nan(T, N, 4), nan(T, N, 3), nan(T, 4), fix_age=nan(T, N))
         for i, (x, y, th) in enumerate(initial):

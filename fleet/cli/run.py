@@ -15,6 +15,7 @@ from typing import Any
 
 from fleet import scenario as sc
 from fleet.analysis import summary as report
+from fleet.analysis.record import fits
 from fleet.cli.args import DEFAULT_SCENARIO, UsageError, id_list, number_arg
 from fleet.recording import node as recorder_node
 from fleet.recording.sink import RerunSink
@@ -132,6 +133,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     args.clock = args.clock or "lockstep"
     args.rate = 1.0 if args.rate is None else args.rate
     s = resolve_scenario(args)
+    fits(s)  # a record this machine cannot hold: said before anything is created
     if args.transport == "inproc" and (args.listen or args.robot_ids is not None):
         raise UsageError("--transport inproc runs the whole fleet in one process: drop --listen/--robot-ids")
     if args.transport == "inproc":

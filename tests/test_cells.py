@@ -41,10 +41,24 @@ def test_area_holds_every_sender_in_range_while_within_the_margin(ax, ay, r, mg,
     assert cells.covers(a, x, y, c)
     # ... and a sender anywhere within range of it, the disk's rim included
     sx, sy = x + r * f2 * math.cos(a2), y + r * f2 * math.sin(a2)
-    assert cells.cell_of(sx, sy, c) in a.cells
-    # and the area is no bigger than the square it is defined by, plus one cell each side
+    assert a.cells is None or cells.cell_of(sx, sy, c) in a.cells
+    # and the area is no bigger than the square it is defined by, plus one cell each side, and
+    # than MAX_AREA_SIDE cells a side: wider, it is every cell (None)
     side = math.ceil(2 * (r + mg) / c) + 1
-    assert len(a.cells) <= side * side
+    if a.cells is None:
+        assert cells.span(ax, ay, r + mg, c) > cells.MAX_AREA_SIDE
+    else:
+        assert len(a.cells) <= min(side, cells.MAX_AREA_SIDE) ** 2
+
+
+def test_a_range_of_many_cells_is_every_cell_without_building_them():
+    """``fleet impair --range-m 1e6`` with 8 m cells: an area of every cell (None), at once,
+    instead of a set of 6e10 cells (the robots filled their memory building it)."""
+    a = cells.area(3.0, -4.0, 1e6, 4.0, 8.0)
+    assert a.cells is None and cells.covers(a, 1e5, 1e5, 8.0)
+    edge = cells.area(0.5, 0.5, 8.0 * cells.MAX_AREA_SIDE / 2 - 4.0 - 1.0, 4.0, 8.0)  # just fits
+    assert edge.cells is not None and len(edge.cells) <= cells.MAX_AREA_SIDE**2
+    assert cells.follow(a, 3.0, -4.0, 8.0, 4.0, 8.0).cells == cells.area(3.0, -4.0, 8.0, 4.0, 8.0).cells  # and back
 
 
 @given(coord, coord, radio_range, margin, cell_size, st.lists(st.tuples(st.floats(-1, 1), st.floats(-1, 1)), max_size=60))

@@ -20,6 +20,7 @@ from procs import LAUNCH, TICK_S, LauncherProcess, client_of, inproc_record, sam
 from procs import inproc_sha as _inproc_sha
 from procs import running as _running
 
+from fleet.analysis import metrics
 from fleet.runtime import control
 from fleet.runtime import transport as tr
 from fleet.wire import keys
@@ -162,6 +163,31 @@ def test_live_impair_applies_at_its_tick_like_inproc_inject(tmp_path):
     assert k == round(2.0 / TICK_S)  # asked before tick 0 (the nodes were still starting): exactly at 2 s
     assert summ["trajectory_sha256"] == _inproc_sha(5, 10.0, inject={k: [imp]})
     assert summ["trajectory_sha256"] != _inproc_sha(5, 10.0)
+
+
+def test_a_live_range_of_every_cell_and_back_keeps_the_run_equal_to_inproc(tmp_path):
+    """``fleet impair --range-m 1e6`` (a range of 10^5 cells: every robot listens to every
+    cell, one subscriber) and back to the scenario's range: no robot builds the cells, none
+    misses a state while its subscriptions swap (a lockstep tick would wait for it), none
+    hears one twice; the same trajectory as in process."""
+    from fleet import scenario as sc
+
+    back = sc.load("ch4-flock-30").radio.range_m
+    changes = ((m.Impair(range_m=1e6), 1.0), (m.Impair(range_m=back), 2.5))
+    with launched(tmp_path, "--robots", "5", "--duration-s", "4", "--no-record") as run:
+        run.info()
+        for imp, at in changes:
+            control.send(imp, run_dir=run.dir, connect=None, run=None, at_s=at)
+        assert run.wait() == 0, run.err()
+        summ = run.summary()
+    assert summ["live_changes"] == 2 and summ["robots_alive_at_end"] == 5
+    ks = [int(k) for k in summ["live_change_ticks"].split(",")]
+    assert ks == [round(at / TICK_S) for _, at in changes]
+    rec = inproc_record(5, 4.0, inject={k: [imp] for k, (imp, _) in zip(ks, changes)})
+    assert summ["trajectory_sha256"] == rec.sha256()
+    want = metrics.compute(rec)
+    for key in ("radio_heard", "radio_delivered", "radio_dropped_range"):  # each state heard once
+        assert summ[key] == want[key], key
 
 
 def test_live_faults_act_on_the_processes_like_the_same_faults_on_a_schedule(tmp_path):

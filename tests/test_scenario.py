@@ -1,5 +1,6 @@
 """Scenarios: every built-in loads and passes its design checks; bad input is refused in one line."""
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -59,6 +60,11 @@ def _write(tmp_path, text, name="bad.toml"):
         ('extends = "ch4-flock-30"\n[flocking]\nspeed_max_mps = 5.0\n', "exceeds the robot's speed limit"),
         ('extends = "ch4-flock-30"\n[inner]\nkind = "magic"\n', "inner.kind"),
         ("[run\n", "not valid TOML"),
+        (
+            'extends = "ch4-flock-30"\n[radio]\ncell_m = 0.5\n',
+            "would be 37 cells a side, more than 32; use cells of at least 0.581 m",
+        ),
+        ('extends = "ch4-flock-30"\n[radio]\ncell_m = 5e-324\n', "cells a side, more than 32"),
         ('extends = "nope"\n', "unknown scenario 'nope'"),
     ],
 )
@@ -67,6 +73,15 @@ def test_invalid_scenarios_are_refused(tmp_path, text, fragment):
         sc.load(_write(tmp_path, text))
     msg = str(exc.value)
     assert fragment in msg and "\n" not in msg
+
+
+def test_unreadable_scenario_files_are_one_line_errors(tmp_path):
+    (tmp_path / "latin.toml").write_bytes(b'extends = "ch4-flock-30"\n# caf\xe9\n')
+    (tmp_path / "dir.toml").mkdir()
+    for name, fragment in (("latin.toml", "not UTF-8 text (byte 30)"), ("dir.toml", "cannot read it")):
+        with pytest.raises(sc.ScenarioError, match=re.escape(fragment)) as exc:
+            sc.load(str(tmp_path / name))
+        assert "\n" not in str(exc.value)
 
 
 def test_cli_refuses_bad_input_with_one_line_and_exit_2(tmp_path):

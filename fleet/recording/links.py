@@ -60,7 +60,9 @@ class LinkReplay:
         if self.areas:  # a state from outside a receiver's area never reaches it
             index: dict[cells.Cell, int] = {}
             of = [index.setdefault(cells.cell_of(x.emu_x, x.emu_y, self.cell_m), len(index)) for x in sims]
-            held = np.array([[c in self.areas[int(i)].cells for c in index] for i in rid], dtype=bool)  # receiver x cell
+            held = np.array(  # receiver x cell (an area of None cells: every cell)
+                [[(cs := self.areas[int(i)].cells) is None or c in cs for c in index] for i in rid], dtype=bool
+            )
             other &= held[:, of].T
         if self.faults.faults:  # sent during a partition or link fault: never reaches the receiver
             other &= ~np.array([[self.faults.blocked(x.robot_id, int(i), x.tick - 1) for i in rid] for x in sims], dtype=bool)

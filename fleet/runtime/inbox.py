@@ -11,8 +11,9 @@ simulator states of its area's cells only. After tick ``k`` it holds the cells o
 for ticks ``k`` and ``k + 1`` (:meth:`Inbox.follow`, called before its ``Done(k)``, hence
 before anyone publishes in tick ``k + 1``) and waits only for the manifest's states from
 cells of the area of their tick; a state from another cell that slips through while
-subscriptions change is discarded (and counted), so what the node hears is what
-:mod:`fleet.runtime.inproc` delivers.
+subscriptions change is discarded (and counted), and a second copy of a state (it came through
+two subscribers while an area of every cell and one of cells swap) is filed once, so what the
+node hears is what :mod:`fleet.runtime.inproc` delivers.
 """
 
 from __future__ import annotations
@@ -73,7 +74,8 @@ class Inbox:
     def follow(self, k: int) -> None:
         """After tick ``k``: hold the cells of the areas for ticks ``k`` and ``k + 1``."""
         if self.area_for is not None:
-            cells = (self.area_for(k) or frozenset()) | (self.area_for(k + 1) or frozenset())
+            a, b = self.area_for(k), self.area_for(k + 1)
+            cells = None if a is None or b is None else a | b  # None: every cell (a range of many cells)
             for pat in self.spatial:
                 self.bus.set_cells(pat, cells)
 
@@ -90,7 +92,10 @@ class Inbox:
             if area is not None and item.cell not in area:
                 self.outside_area += 1
                 return
-        self.bins.setdefault(item.stamp, {}).setdefault(item.topic, []).append(item.msg)
+        held = self.bins.setdefault(item.stamp, {}).setdefault(item.topic, [])
+        if item.cell is not None and held and item.msg in held:
+            return  # a broadcast is sent once per stamp: a copy that came through a second subscriber
+        held.append(item.msg)
 
     # -------------------------------------------------------------- lockstep: the manifest
 

@@ -240,7 +240,7 @@ class Bus:
         self, session: zenoh.Session, run: str, cell_m: float = 0.0, limits: RunLimits | None = None, secret: bytes | None = None
     ):
         self.session, self.run, self.cell_m, self.limits, self.secret = session, run, cell_m, limits, secret
-        self._cell_subs: dict[tuple[str, cells.Cell], Any] = {}
+        self._cell_subs: dict[tuple[str, cells.Cell | None], Any] = {}  # (pattern, cell or None: every cell)
         self.cell_changes = 0  # cell subscribers declared and undeclared after the first
         self._q: queue.SimpleQueue[tuple[int, Any]] = queue.SimpleQueue()
         self._subs: list[Any] = []
@@ -279,23 +279,23 @@ class Bus:
             self._subs.append(sub)
             self._fifos.append(sub)
 
-    def set_cells(self, pattern: str, wanted: Iterable[cells.Cell], counted: bool = True) -> None:
-        """Subscribe to spatial ``pattern`` in exactly the cells ``wanted``: declare the new
-        ones, undeclare the others (after taking what they hold). ``counted``: add to
-        :attr:`cell_changes` (not for the first declaration)."""
-        wanted = set(wanted)
+    def set_cells(self, pattern: str, wanted: Iterable[cells.Cell] | None, counted: bool = True) -> None:
+        """Subscribe to spatial ``pattern`` in exactly the cells ``wanted`` (``None``: in every
+        cell, one subscriber): declare the new ones, undeclare the others (after taking what
+        they hold). ``counted``: add to :attr:`cell_changes` (not for the first declaration)."""
+        wanted = {None} if wanted is None else set(wanted)
         have = {c for p, c in self._cell_subs if p == pattern}
-        for c in have - wanted:
-            sub = self._cell_subs.pop((pattern, c))
-            self._fifos.remove(sub)
-            self._take(sub, self._spill)
-            sub.undeclare()
-        for c in sorted(wanted - have):
+        for c in sorted(wanted - have, key=str):  # the new ones first: no gap when every cell and cells swap
             sub = self.session.declare_subscriber(
                 keys.subscriber_key(self.run, pattern, c), zenoh.handlers.FifoChannel(FIFO_CAPACITY)
             )
             self._cell_subs[(pattern, c)] = sub
             self._fifos.append(sub)
+        for c in have - wanted:  # a sample both held is taken twice (the inbox files it once)
+            sub = self._cell_subs.pop((pattern, c))
+            self._fifos.remove(sub)
+            self._take(sub, self._spill)
+            sub.undeclare()
         if counted:
             self.cell_changes += len(have ^ wanted)
 

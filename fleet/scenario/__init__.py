@@ -47,6 +47,7 @@ from fleet.scenario.schema import (  # noqa: F401 (the tables' types are the pac
     RunSpec,
     TargetSpec,
 )
+from fleet.sim import cells
 
 
 class ScenarioError(ValueError):
@@ -317,6 +318,15 @@ def validate(s: Scenario) -> None:
     _require(rad.latency_ms >= 0 and rad.jitter_ms >= 0, "radio latency and jitter must be >= 0")
     _require(rad.cell_m >= 0, f"radio.cell_m must be >= 0 (0: no cells), got {rad.cell_m}")
     _require(rad.cell_margin_m > 0, f"radio.cell_margin_m must be > 0, got {rad.cell_margin_m}")
+    if rad.cell_m > 0:  # cells that small are every cell for every robot (fleet.sim.cells.area)
+        widths = 2 * (rad.range_m + rad.cell_margin_m) / rad.cell_m  # up to ceil(widths) + 1 cells a side
+        least = 2 * (rad.range_m + rad.cell_margin_m) / (cells.MAX_AREA_SIDE - 1)
+        _require(
+            widths <= cells.MAX_AREA_SIDE - 1,
+            f"radio.cell_m = {rad.cell_m:g}: a listening area (range_m + cell_margin_m = "
+            f"{rad.range_m + rad.cell_margin_m:g} m each way) would be {math.ceil(min(widths, 1e300)) + 1:.3g} cells a side, more than "
+            f"{cells.MAX_AREA_SIDE}; use cells of at least {least:.3g} m, or 0 for none",
+        )
     for ln in rad.links:
         _require(0 <= ln.loss <= 1 and ln.latency_ms >= 0, "radio.links: need 0 <= loss <= 1 and latency_ms >= 0")
     for name, value in s.sections:
@@ -448,9 +458,13 @@ def _read(ref: str, seen: tuple[str, ...] = ()) -> dict[str, Any]:
             raise ScenarioError(f"unknown scenario '{ref}' (known: {', '.join(names())}; or give a .toml path)")
         path = found
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path.name}: not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path.name}: not valid TOML: not UTF-8 text (byte {exc.start})") from None
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read it: {exc.strerror or exc}") from None
     base = data.get("extends")
     if base is not None:
         if not isinstance(base, str) or base in seen:

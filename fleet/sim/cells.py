@@ -44,19 +44,35 @@ def square(x: float, y: float, half_m: float, cell_m: float) -> frozenset[Cell]:
     return frozenset((i, j) for i in range(x0, x1 + 1) for j in range(y0, y1 + 1))
 
 
+MAX_AREA_SIDE = 32  # cells a side at most; a wider area (a range of many cells) is every cell
+
+
+def span(x: float, y: float, half_m: float, cell_m: float) -> int:
+    """How many cells a side the square of :func:`square` has (without building it)."""
+    x0, y0 = cell_of(x - half_m, y - half_m, cell_m)
+    x1, y1 = cell_of(x + half_m, y + half_m, cell_m)
+    return max(x1 - x0, y1 - y0) + 1
+
+
 @dataclass(frozen=True)
 class Area:
-    """The cells a receiver listens to, around ``anchor``, for radio range ``range_m``."""
+    """The cells a receiver listens to, around ``anchor``, for radio range ``range_m``;
+    ``cells`` is ``None`` for every cell: a range wider than :data:`MAX_AREA_SIDE` cells
+    (a live ``fleet impair --range-m 1e6`` would otherwise have every robot build a set of
+    10^10 cells and subscribe to them)."""
 
     anchor_x: float
     anchor_y: float
     range_m: float
-    cells: frozenset[Cell]
+    cells: frozenset[Cell] | None
 
 
 def area(x: float, y: float, range_m: float, margin_m: float, cell_m: float) -> Area:
     """The area anchored at ``(x, y)``."""
-    return Area(x, y, range_m, square(x, y, range_m + margin_m, cell_m))
+    half = range_m + margin_m
+    if span(x, y, half, cell_m) > MAX_AREA_SIDE:
+        return Area(x, y, range_m, None)
+    return Area(x, y, range_m, square(x, y, half, cell_m))
 
 
 def follow(a: Area | None, x: float, y: float, range_m: float, margin_m: float, cell_m: float) -> Area:
@@ -69,4 +85,4 @@ def follow(a: Area | None, x: float, y: float, range_m: float, margin_m: float, 
 
 def covers(a: Area, x: float, y: float, cell_m: float) -> bool:
     """True if every point within ``a.range_m`` of ``(x, y)`` lies in a cell of ``a``."""
-    return square(x, y, a.range_m, cell_m) <= a.cells
+    return a.cells is None or square(x, y, a.range_m, cell_m) <= a.cells

@@ -38,7 +38,9 @@ class Receiver:
         self.latency_hist: dict[int, int] = {}
         rs = spec
         self.area = cells.area(x, y, rs.range_m, rs.cell_margin_m, rs.cell_m) if rs.cell_m > 0 else None
-        self._listen = {boot_tick: self.area.cells} if self.area is not None else None
+        self._listen: dict[int, frozenset[cells.Cell] | None] | None = (
+            {boot_tick: self.area.cells} if self.area is not None else None
+        )
 
     def area_for(self, published_tick: int) -> frozenset[cells.Cell] | None:
         """The cells whose broadcasts published during that tick this vehicle hears
@@ -46,19 +48,18 @@ class Receiver:
         that hung) has the area of the newest tick before it: it has not moved since."""
         if self._listen is None:
             return None
-        got = self._listen.get(published_tick)
-        if got is None:
-            older = [k for k in self._listen if k < published_tick]
-            got = self._listen[max(older)] if older else None
-        return got
+        if published_tick in self._listen:
+            return self._listen[published_tick]
+        older = [k for k in self._listen if k < published_tick]
+        return self._listen[max(older)] if older else None
 
     def follow(self, k: int, x: float, y: float) -> None:
         """End of tick ``k`` at ``(x, y)``: the area for the broadcasts of tick ``k + 1``."""
         if self._listen is None or self.area is None:
             return
         rs = self.spec
-        if k not in self._listen and (stood := self.area_for(k)) is not None:
-            self._listen[k] = stood  # tick k followed skipped ones: keep the area they had past the pruning
+        if k not in self._listen and any(j < k for j in self._listen):
+            self._listen[k] = self.area_for(k)  # tick k followed skipped ones: keep the area they had past the pruning
         self.area = cells.follow(self.area, x, y, self.params.range_m, rs.cell_margin_m, rs.cell_m)
         self._listen[k + 1] = self.area.cells
         for old in [j for j in self._listen if j <= k + 1 - AREA_KEEP_TICKS]:

@@ -5,8 +5,13 @@ for the timings themselves). The multi-process ones must leave no process behind
 from __future__ import annotations
 
 import json
+import os
+import signal
 import statistics
+import subprocess
+import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -256,3 +261,69 @@ def test_scale_rows_are_the_median_run_and_ratios_come_from_them():
     (r,) = rt._ratios(rows, ("c", "python"))
     assert r["rtf_ratio"] == approx(2.0) and r["robot_cpu_ratio"] == approx(2.5)
     assert rt._ratios(rows, ("auto",)) == []
+
+
+def test_cpu_parts_are_the_steady_windows_differences_per_sim_second():
+    from fleet.bench import threads
+
+    def snap(t, c):  # robots 11 and 12 (a Python and a Zenoh thread each), the launcher's router
+        return t, {
+            (11, 11): ("robot", "python", 1.0 * c),
+            (11, 13): ("robot", "zenoh", 0.5 * c),
+            (12, 12): ("robot", "python", 3.0 * c),
+            (12, 14): ("robot", "zenoh", 0.5 * c),
+            (1, 2): ("launcher", "zenoh", 2.0 * c),
+        }
+
+    samples = [snap(t, t) for t in (100.0, 101.0, 102.0, 103.0, 104.0, 105.0, 110.0)]
+    samples[3][1][(12, 15)] = ("robot", "python", 50.0)  # a thread born inside the window: left out
+    # tick 0 at 100 s, 10 s of wall: the window is 102..109 s, its samples 102..105 s; RTF 0.5
+    p = threads.parts(samples, 100.0, 10.0, 0.5)
+    assert p["window_sim_s"] == approx(1.5)
+    assert p["robot python"] == approx((1.0 + 3.0) * 3 / 1.5 / 2)  # per robot
+    assert p["robot zenoh"] == approx(0.5 * 3 / 1.5)
+    assert p["launcher zenoh"] == approx(2.0 * 3 / 1.5)
+    assert p["total"] == approx((1.0 + 0.5 + 3.0 + 0.5 + 2.0) * 3 / 1.5)
+    assert threads.parts(samples[:3], 100.0, 10.0, 0.5) == {}  # one sample inside: nothing to say
+
+
+def test_cpu_parts_find_roles_and_thread_kinds_in_a_process_tree():
+    """A stand-in launcher with a child named as a robot node is (``fleet:robot7``), whose
+    busy main thread and busy thread named as Zenoh's (``app-0``) are told apart."""
+    from fleet.bench import threads
+
+    child = (
+        "import ctypes, threading, time\n"
+        "name = lambda n: ctypes.CDLL(None).prctl(15, n, 0, 0, 0)\n"
+        "name(b'fleet:robot7')\n"
+        "def spin():\n"
+        "    name(b'app-0'); t = time.thread_time() + 0.3\n"
+        "    while time.thread_time() < t: pass\n"
+        "    time.sleep(60)\n"
+        "threading.Thread(target=spin, daemon=True).start()\n"
+        "t = time.thread_time() + 0.3\n"
+        "while time.thread_time() < t: pass\n"
+        "time.sleep(60)\n"
+    )
+    parent = subprocess.Popen(
+        [sys.executable, "-c", f"import subprocess, sys; subprocess.run([sys.executable, '-c', {child!r}])"]
+    )
+    try:
+        got: dict[tuple[str, str], float] = {}
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not (
+            got.get(("robot", "python"), 0) >= 0.25 and got.get(("robot", "zenoh"), 0) >= 0.25
+        ):
+            time.sleep(0.2)
+            got = {}
+            for role, kind, cpu in threads.sample(parent.pid).values():
+                got[(role, kind)] = got.get((role, kind), 0.0) + cpu
+        assert got[("robot", "python")] >= 0.25 and got[("robot", "zenoh")] >= 0.25, got  # 0.3 s each, in 10 ms ticks
+        assert ("launcher", "python") in got
+    finally:
+        for pid in [*threads._children(parent.pid), parent.pid]:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        parent.wait()

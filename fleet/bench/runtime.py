@@ -41,7 +41,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from fleet.bench import say, sizes_text
+from fleet.bench import say, sizes_text, threads
 from fleet.nodes.onboard import ENV
 from fleet.runtime import RunError
 from fleet.runtime.children import sigterm_raises
@@ -165,17 +165,29 @@ def run_launcher(
 def launch(tmp: Path, args: list[str], env: dict[str, str] | None = None, record: bool = False) -> dict[str, Any]:
     """``fleet run ARGS --no-record`` in ``tmp`` (``record``: with the recorder, its ``.rrd``
     deleted after; ``env``: extra environment variables); its summary, plus
-    ``stray_processes`` (node processes that outlived the launcher and had to be killed).
+    ``stray_processes`` (node processes that outlived the launcher and had to be killed) and
+    ``cpu_parts`` (:func:`fleet.bench.threads.parts`: CPU by process role and thread kind).
     Raises :class:`RunError` if the run fails."""
     stamp = time.monotonic_ns()
     out, run_dir = tmp / f"summary-{stamp}.json", tmp / f"run-{stamp}"
     rec = [] if record else ["--no-record"]
     cmd = [sys.executable, "-m", "fleet.cli", "run", *args, *rec, "--summary-json", str(out), "--out", str(run_dir)]
-    proc, err, strays = run_launcher(cmd, tmp, run_dir, env=env)
+    samplers: list[threads.Sampler] = []
+    t_start = time.monotonic()
+    try:
+        proc, err, strays = run_launcher(
+            cmd, tmp, run_dir, env=env, while_running=lambda p: samplers.append(threads.Sampler(p.pid))
+        )
+    finally:
+        for sm in samplers:
+            sm.stop()
     if proc.returncode != 0:
         raise RunError(f"launcher failed ({proc.returncode}): {err[-2000:]}")
     summ = json.loads(out.read_text())
     summ["stray_processes"] = strays
+    ttft = summ.get("time_to_first_tick_s")  # not for an in-process run
+    ok = samplers and ttft is not None and math.isfinite(ttft)
+    summ["cpu_parts"] = threads.parts(samplers[0].samples, t_start + ttft, summ["wall_s"], summ["real_time_factor"]) if ok else {}
     for rrd in run_dir.glob("*.rrd"):
         rrd.unlink()
     return summ
@@ -306,6 +318,7 @@ def row(clock: str, n: int, x: dict[str, Any], load_1min: float, onboard: str = 
         "robot_busy_share": x["compute_s_robot_mean"] / wall if wall > 0 else math.nan,
         "launcher_cpu_per_sim_s": x["cpu_s_launcher_run"] / sim,
         "load_1min": load_1min,
+        "cpu_parts": x.get("cpu_parts", {}),
     }
 
 
@@ -345,5 +358,37 @@ def render(report: dict[str, Any]) -> str:
         out.append(f"\n| clock | robots | RTF {a} / {b} | robot CPU {b} / {a} |\n|---|---|---|---|")
         for r in report["onboard_ratios"]:
             out.append(f"| {r['clock']} | {r['robots']} | {r['rtf_ratio']:.2f} | {r['robot_cpu_ratio']:.2f} |")
+    out.append(render_parts(report["rows"]))
     out.append(f"\n{report['cpus']} CPUs; {report['command']}")
+    return "\n".join(out)
+
+
+PARTS = (  # (column, part of fleet.bench.threads.parts)
+    ("robot: Python", "robot python"),
+    ("robot: Zenoh", "robot zenoh"),
+    ("launcher: Python (collector, clock)", "launcher python"),
+    ("launcher: Zenoh (router)", "launcher zenoh"),
+    ("positioning", "positioning"),
+    ("target", "target"),
+    ("recorder", "recorder"),
+)
+
+
+def render_parts(rows: list[dict[str, Any]]) -> str:
+    """The table of CPU by part (the steady window of each row's run)."""
+    out = [
+        "\nCPU by part, CPU s per sim s over each run's steady part (robots: per robot; the rest: per process; "
+        "all: every process, in cores at real time)",
+        "| clock | robots | " + " | ".join(c for c, _ in PARTS) + " | all |",
+        "|---|---|" + "---|" * (len(PARTS) + 1),
+    ]
+    for x in rows:
+        p = x.get("cpu_parts") or {}
+        if not p:
+            continue
+        cells = []
+        for _, part in PARTS:
+            keys_ = [k for k in p if k == part or k.startswith(part + " ")]
+            cells.append(f"{sum(p[k] for k in keys_):.4f}" if keys_ else "-")
+        out.append(f"| {x['clock']} | {x['robots']} | " + " | ".join(cells) + f" | {p['total']:.2f} |")
     return "\n".join(out)

@@ -188,6 +188,8 @@ def launch(tmp: Path, args: list[str], env: dict[str, str] | None = None, record
     ttft = summ.get("time_to_first_tick_s")  # not for an in-process run
     ok = samplers and ttft is not None and math.isfinite(ttft)
     summ["cpu_parts"] = threads.parts(samplers[0].samples, t_start + ttft, summ["wall_s"], summ["real_time_factor"]) if ok else {}
+    if summ["cpu_parts"]:  # what measuring cost, per sim second of the whole run
+        summ["cpu_parts"]["sampler"] = samplers[0].cpu_s / summ["duration_s"]
     for rrd in run_dir.glob("*.rrd"):
         rrd.unlink()
     return summ
@@ -379,8 +381,8 @@ def render_parts(rows: list[dict[str, Any]]) -> str:
     out = [
         "\nCPU by part, CPU s per sim s over each run's steady part (robots: per robot; the rest: per process; "
         "all: every process, in cores at real time)",
-        "| clock | robots | " + " | ".join(c for c, _ in PARTS) + " | all |",
-        "|---|---|" + "---|" * (len(PARTS) + 1),
+        "| clock | robots | " + " | ".join(c for c, _ in PARTS) + " | all | the sampler itself |",
+        "|---|---|" + "---|" * (len(PARTS) + 2),
     ]
     for x in rows:
         p = x.get("cpu_parts") or {}
@@ -390,5 +392,7 @@ def render_parts(rows: list[dict[str, Any]]) -> str:
         for _, part in PARTS:
             keys_ = [k for k in p if k == part or k.startswith(part + " ")]
             cells.append(f"{sum(p[k] for k in keys_):.4f}" if keys_ else "-")
-        out.append(f"| {x['clock']} | {x['robots']} | " + " | ".join(cells) + f" | {p['total']:.2f} |")
+        out.append(
+            f"| {x['clock']} | {x['robots']} | " + " | ".join(cells) + f" | {p['total']:.2f} | {p.get('sampler', math.nan):.3f} |"
+        )
     return "\n".join(out)

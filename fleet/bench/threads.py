@@ -7,7 +7,8 @@ recorder by their process names (``fleet:robot12`` is a robot); a thread is ``py
 process's main thread and its other Python threads, which Zenoh's callbacks run on) or
 ``zenoh`` (the Rust runtime's threads: ``app-*``, ``rx-*``, ``tx-*``, ``acc-*``, ``net-*``; in
 the launcher they are the router). Nothing is added to the measured processes: a sample is a
-read of their ``/proc`` files (about 5 ms at 100 robots, from this process).
+read of their ``/proc`` files, ~10 ms of CPU per 30 robots, from this process (the report gives
+the sampler's own CPU beside the parts).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from typing import Any
 
 from fleet import nodes
 
-SAMPLE_S = 0.5  # seconds between samples
+SAMPLE_S = 2.0  # seconds between samples (one costs ~10 ms of CPU per 30 robots, taken from the run)
 WINDOW = (0.2, 0.9)  # the steady part of a run: these fractions of its wall time after tick 0
 ZENOH_THREAD = re.compile(r"(app|rx|tx|acc|net)-\d+$")  # the names Zenoh's runtime gives its threads
 _TICK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
@@ -64,7 +65,8 @@ def sample(root: int) -> dict[tuple[int, int], tuple[str, str, float]]:
             continue
         for t in tids:
             try:
-                st = Path(f"/proc/{pid}/task/{t}/stat").read_text()
+                with open(f"/proc/{pid}/task/{t}/stat") as f:
+                    st = f.read()
             except OSError:
                 continue
             name = st[st.index("(") + 1 : st.rindex(")")]
@@ -80,6 +82,7 @@ class Sampler:
     def __init__(self, root: int):
         self.root = root
         self.samples: list[tuple[float, dict[tuple[int, int], tuple[str, str, float]]]] = []
+        self.cpu_s = 0.0  # this sampler's own CPU so far
         self._done = threading.Event()
         self._thread = threading.Thread(target=self._run, name="bench-threads", daemon=True)
         self._thread.start()
@@ -87,6 +90,7 @@ class Sampler:
     def _run(self) -> None:
         while not self._done.is_set():
             self.samples.append((time.monotonic(), sample(self.root)))
+            self.cpu_s = time.thread_time()
             self._done.wait(SAMPLE_S)
 
     def stop(self) -> None:

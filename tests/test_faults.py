@@ -431,3 +431,19 @@ def test_a_receiver_that_skipped_ticks_keeps_its_area_for_them():
     area = rx.area_for(20)
     rx.follow(29, 1.0, 2.0)  # ticks 21-28 skipped
     assert area is not None and rx.area_for(29) == area and rx.area_for(30) == area
+
+
+def test_a_live_command_that_names_nothing_in_the_run_is_refused_with_the_reason():
+    """``fleet fault kill:robot-999`` to a 3-robot run, a partition with ids beyond the fleet,
+    ``fleet impair --link 0-99999``: the launcher says why and forwards nothing (every node
+    would have ignored them, silently)."""
+    from fleet.runtime.launcher import request_problem
+
+    s = sc.load("ch4-flock-30").replace(run={"robots": 3, "duration_s": 5.0})
+    known = "(the run has 3 robots: 0-2)"
+    assert request_problem(faults.command(faults.parse_live("kill:robot-999")), s).endswith(f"no robot 999 {known}")
+    assert request_problem(faults.command(faults.parse_live("partition:0-1|2-2000")), s).endswith(f"no robot 3 {known}")
+    assert request_problem(m.LinkImpair(0, 99999, 1.0), s) == f"no robot 99999 {known}"
+    assert request_problem(m.FaultCommand(99, -1, -1, -1, -1, -1.0, ()), s) == "no fault kind 99"
+    for fine in (faults.command(faults.parse_live("kill:robot-2")), m.LinkImpair(0, 2, 1.0), m.Impair(range_m=1e6)):
+        assert request_problem(fine, s) is None

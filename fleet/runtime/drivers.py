@@ -218,7 +218,7 @@ class ClockDriver:
         k = step.tick.tick
         for msg in step.controls:
             self.bus.publish(msg, k - 1)
-            say(f"\nforwarded {type(msg).__name__} at tick {k}: {msg}")
+            say(f"\nforwarded {type(msg).__name__} at tick {k}: {_short(msg)}")
         self.bus.publish(step.tick)
 
     def lockstep(self) -> None:
@@ -327,7 +327,7 @@ class ClockDriver:
                 self.bus.publish(q[1], -1)  # delivered at each node's next tick
                 out.forwarded.append((max(k_now + 1, 0), q[1]))
                 self.live_faults(max(k_now + 1, 0), [q[1]])
-                say(f"\nforwarded {type(q[1]).__name__} at about tick {max(k_now + 1, 0)}: {q[1]}")
+                say(f"\nforwarded {type(q[1]).__name__} at about tick {max(k_now + 1, 0)}: {_short(q[1])}")
             barrier = [c for c in sup.children if c.in_barrier and not c.crashed]
             if all(c.finished for c in barrier):
                 break
@@ -371,3 +371,9 @@ class ClockDriver:
             sum(self.bus.received.values()),
             force=True,
         )
+
+
+def _short(msg: Any, limit: int = 200) -> str:
+    """A message for the log, cut at ``limit`` characters (a partition lists every robot)."""
+    text = repr(msg)
+    return text if len(text) <= limit else text[: limit - 3] + "..."

@@ -55,7 +55,9 @@ from fleet.runtime.progress import Progress
 from fleet.runtime.rundir import log_name, new_run_dir, write_run_json
 from fleet.runtime.supervisor import Supervisor
 from fleet.runtime.transport import Presence, Received, Request
+from fleet.scenario import faults
 from fleet.wire import keys
+from fleet.wire.messages import FaultCommand, LinkImpair
 from fleet.wire.runtime import Done, NodeReport, Tick
 
 log = logging.getLogger("fleet.runtime.launcher")
@@ -296,10 +298,26 @@ class Launcher:
                     rest.append(gone)
             elif isinstance(item, Request):
                 if item.topic.startswith(CONTROL_PREFIX):
-                    self.requests.append(item)  # kept until a clock takes them (even before tick 0)
+                    why = request_problem(item.msg, self.s)
+                    if why is None:
+                        self.requests.append(item)  # kept until a clock takes them (even before tick 0)
+                    else:  # every node would ignore it: said here, once, instead
+                        say(f"\nrefused a {type(item.msg).__name__} from a tool: {why}")
                 else:  # tools may change the radio or the cameras, not speak for a node
                     self.bus.drop("not for tools", item.topic)
         return rest
+
+
+def request_problem(msg: Any, s: Any) -> str | None:
+    """Why a tool's control request names nothing in a run of ``s`` (a robot the fleet does not
+    have), as one line; None if it is one to forward."""
+    if isinstance(msg, FaultCommand):
+        return faults.command_problem(msg, s)
+    if isinstance(msg, LinkImpair):
+        bad = [i for i in (msg.a, msg.b) if not 0 <= i < s.run.robots]
+        if bad:
+            return f"no robot {bad[0]} (the run has {s.run.robots} robots: 0-{s.run.robots - 1})"
+    return None
 
 
 def tls_args(args: argparse.Namespace) -> tuple[Any, Any, Any]:

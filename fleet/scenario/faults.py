@@ -340,24 +340,42 @@ def command(fs: FaultSpec, duration_s: float = -1.0) -> FaultCommand:
     return FaultCommand(KINDS.index(fs.kind), fs.robot, fs.camera, a, b, duration_s, groups)
 
 
-def from_command(cmd: FaultCommand, k: int, s: Any) -> tuple[Fault, str] | None:
-    """The fault a live command starts at tick ``k`` of a run of ``s``, and its spec; None if
-    it names no fault of the run (a command from the wire is checked, never trusted)."""
-    if not 0 <= cmd.kind < len(KINDS):
-        return None
-    kind, tick_s = KINDS[cmd.kind], s.run.tick_s
+def _spec(cmd: FaultCommand, k: int, tick_s: float) -> FaultSpec:
+    kind = KINDS[cmd.kind]
     n: dict[int, set[int]] = {}
     for i, g in cmd.groups:
         n.setdefault(g, set()).add(i)
     groups = tuple(",".join(map(str, sorted(n[g]))) for g in sorted(n))
     link = (cmd.link_a, cmd.link_b) if kind == "link" else ()
     end = k * tick_s + cmd.duration_s if cmd.duration_s > 0 and kind not in INSTANT else -1.0
-    fs = FaultSpec(kind, k * tick_s, end, cmd.robot, cmd.camera, link, groups)
+    return FaultSpec(kind, k * tick_s, end, cmd.robot, cmd.camera, link, groups)
+
+
+def command_problem(cmd: FaultCommand, s: Any) -> str | None:
+    """What makes a live fault command name no fault of a run of ``s`` (a robot it does not
+    have, one group of a partition, ...), as one line; None if nothing does."""
+    if not 0 <= cmd.kind < len(KINDS):
+        return f"no fault kind {cmd.kind}"
+    try:
+        resolve((_spec(cmd, 0, s.run.tick_s),), s.run.tick_s, s.run.robots, s.ticks + 1)
+    except FaultError as exc:
+        return str(exc)
+    return None
+
+
+def from_command(cmd: FaultCommand, k: int, s: Any) -> tuple[Fault, str] | None:
+    """The fault a live command starts at tick ``k`` of a run of ``s``, and its spec; None if
+    it names no fault of the run (a command from the wire is checked, never trusted)."""
+    if not 0 <= cmd.kind < len(KINDS):
+        return None
+    kind, tick_s = KINDS[cmd.kind], s.run.tick_s
+    fs = _spec(cmd, k, tick_s)
     try:
         sched = resolve((fs,), tick_s, s.run.robots, s.ticks + 1)
     except FaultError:
         return None
     f = sched.faults[0]
+    end = fs.end_s
     f = Fault(f.kind, k, k + 1 if kind in INSTANT else (_END if end < 0 else max(_tick(end, tick_s), k + 1)), *_tail(f))
     if kind == "kill":
         f = Fault("kill", k, _END, f.robot)

@@ -9,6 +9,8 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -144,6 +146,27 @@ def _cmdline(pid: int) -> bytes:
         return b""
 
 
+@contextmanager
+def _pool_of(proc: subprocess.Popen) -> Iterator[set[int]]:
+    """The (two) spawned pool workers of ``proc``, a couple of seconds into their runs; on the
+    way out ``proc`` and every worker still running are killed, whatever the test found."""
+    workers: set[int] = set()
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and len(workers) < 2:
+            workers = {c for c in _children(proc.pid) if b"spawn_main" in _cmdline(c)}
+            time.sleep(0.2)
+        assert len(workers) >= 2, "the sweep never started its workers"
+        time.sleep(2.0)  # into their runs (a 600 s run of 30 robots takes minutes)
+        yield workers
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        for w in still_running(workers):
+            os.kill(w, signal.SIGKILL)
+
+
 def test_sigterm_stops_a_sweep_and_its_workers(tmp_path):
     """SIGTERM to the sweep alone (not its process group, as a service manager or a job
     scheduler sends it): exit code 143, and the workers with their runs in flight stop too,
@@ -152,25 +175,12 @@ def test_sigterm_stops_a_sweep_and_its_workers(tmp_path):
     cmd = [sys.executable, "-m", "fleet.cli", "sweep", "ch4-flock-30", "--set", "run.robots=30", "--set", "run.duration_s=600"]
     cmd += ["--set", "radio.loss=0,0.1,0.2", "--seeds", "0", "--jobs", "2", "--out", str(out)]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-    workers: set[int] = set()
-    try:
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and len(workers) < 2:  # the pool's two workers
-            workers = {c for c in _children(proc.pid) if b"spawn_main" in _cmdline(c)}
-            time.sleep(0.2)
-        assert len(workers) >= 2, "the sweep never started its workers"
-        time.sleep(2.0)  # into their runs (a 600 s run of 30 robots takes minutes)
+    with _pool_of(proc) as workers:
         proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=120)
         assert proc.returncode == 143, err
         assert not still_running(workers, 60), "a worker outlived the sweep"
         assert not (out / sw.RUNS_FILE).exists() or not (out / sw.RUNS_FILE).read_text().strip()  # nothing half-done
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        for w in still_running(workers):
-            os.kill(w, signal.SIGKILL)
 
 
 def test_in_process_sweep_workers_end_with_their_parent_even_killed():
@@ -181,20 +191,7 @@ def test_in_process_sweep_workers_end_with_their_parent_even_killed():
         "inproc.sweep([('ch4-flock-30', {'run': {'duration_s': 600.0}}, s) for s in (0, 1)], workers=2)\n"
     )
     proc = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, start_new_session=True)
-    workers: set[int] = set()
-    try:
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and len(workers) < 2:
-            workers = {c for c in _children(proc.pid) if b"spawn_main" in _cmdline(c)}
-            time.sleep(0.2)
-        assert len(workers) >= 2, "the sweep never started its workers"
-        time.sleep(2.0)  # into their runs
+    with _pool_of(proc) as workers:
         proc.kill()
         proc.wait()
         assert not still_running(workers, 60), "a worker outlived its killed parent"
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        for w in still_running(workers):
-            os.kill(w, signal.SIGKILL)

@@ -86,7 +86,8 @@ def test_unreadable_scenario_files_are_one_line_errors(tmp_path):
 
 def test_cli_refuses_bad_input_with_one_line_and_exit_2(tmp_path):
     bad = _write(tmp_path, 'extends = "ch4-flock-30"\n[run]\nrobotz = 3\n')
-    for args in ([bad, "--transport", "inproc"], ["no-such-scenario"], ["--robots", "x"], ["--loss", "-1"]):
+    nowhere = ["--summary-json", str(tmp_path / "no-such-dir" / "s.json"), "--transport", "inproc"]  # refused before the run
+    for args in ([bad, "--transport", "inproc"], ["no-such-scenario"], ["--robots", "x"], ["--loss", "-1"], nowhere):
         r = subprocess.run([sys.executable, str(ROOT / "launch.py"), *args], capture_output=True, text=True, cwd=tmp_path)
         assert r.returncode == 2, (args, r.stderr)
         assert "Traceback" not in r.stderr

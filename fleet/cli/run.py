@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 from collections.abc import Iterator
@@ -134,6 +135,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     args.rate = 1.0 if args.rate is None else args.rate
     s = resolve_scenario(args)
     fits(s)  # a record this machine cannot hold: said before anything is created
+    if args.summary_json is not None:  # and a summary that could not be written at the end
+        where = args.summary_json.parent
+        if not where.is_dir() or not os.access(where, os.W_OK) or args.summary_json.is_dir():
+            raise UsageError(f"--summary-json {args.summary_json}: cannot write there (no such directory, or not writable)")
     if args.transport == "inproc" and (args.listen or args.robot_ids is not None):
         raise UsageError("--transport inproc runs the whole fleet in one process: drop --listen/--robot-ids")
     if args.transport == "inproc":

@@ -238,10 +238,14 @@ def test_help(sub, capsys):
         ["floor", "--sizes", "0"],
         ["latency", "--pings", "3"],
         ["overhead", "--repeats", "x"],
+        ["inproc", "--json", "{a_file}/report.json"],  # refused before minutes of measuring
+        ["--quick", "--json", "{a_file}/report.json"],
         [],
     ],
 )
-def test_bad_options_are_one_line_usage_errors(argv, capsys):
+def test_bad_options_are_one_line_usage_errors(argv, capsys, tmp_path):
+    (tmp_path / "f").write_text("")
+    argv = [a.format(a_file=tmp_path / "f") for a in argv]
     assert main(["bench", *argv]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and err.count("\n") == 1

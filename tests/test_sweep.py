@@ -195,3 +195,11 @@ def test_in_process_sweep_workers_end_with_their_parent_even_killed():
         proc.kill()
         proc.wait()
         assert not still_running(workers, 60), "a worker outlived its killed parent"
+
+
+@pytest.mark.parametrize("cmd", [["sweep", "ch4-flock-30", "--seeds", "0"], ["study", "sampled"]])
+def test_an_output_directory_that_cannot_be_made_is_a_one_line_error(cmd, tmp_path, capsys):
+    (tmp_path / "f").write_text("")
+    assert cli.main([*cmd, "--out", str(tmp_path / "f" / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: cannot create the output directory") and err.count("\n") == 1

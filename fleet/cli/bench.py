@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -63,6 +64,19 @@ def onboard_list(text: str) -> list[str]:
     return out
 
 
+def json_file(text: str) -> Path:
+    """``--json FILE``: a file that can be written, checked before the benchmark runs (its
+    directory is made if need be), not after minutes of measuring."""
+    path = Path(text)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise argparse.ArgumentTypeError(f"cannot write {text}: {exc.strerror}") from None
+    if path.is_dir() or not os.access(path.parent, os.W_OK):
+        raise argparse.ArgumentTypeError(f"cannot write {text}")
+    return path
+
+
 def row_list(text: str) -> list[str]:
     out = text.split(",")
     bad = [r for r in out if r not in claims.ROWS]
@@ -75,7 +89,6 @@ def _done(report: dict[str, Any], render: Callable[[dict[str, Any]], str], args:
     report.setdefault("machine", machine())
     print(render(report))
     if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(jsonable(report), indent=1) + "\n")
     return 0
 
@@ -156,7 +169,6 @@ def cmd_quick(args: argparse.Namespace) -> int:
         raise UsageError("fleet bench: choose a benchmark (fleet bench --help) or --quick")
     report = quick()
     if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(jsonable(report), indent=1) + "\n")
     return 0
 
@@ -166,7 +178,7 @@ def register(sub: Any) -> None:
         "bench", help="benchmarks: in-process throughput, runtime scaling, radio fan-out, recorder cost, Chapter 4 claims"
     )
     b.add_argument("--quick", action="store_true", help="run every benchmark at tiny sizes (a check that they work)")
-    b.add_argument("--json", type=Path, metavar="FILE", help="with --quick: write every report here as JSON")
+    b.add_argument("--json", type=json_file, metavar="FILE", help="with --quick: write every report here as JSON")
     b.set_defaults(fn=cmd_quick)
     bs = b.add_subparsers(dest="bench", parser_class=Parser)
 
@@ -181,7 +193,7 @@ def register(sub: Any) -> None:
             description=doc,
             formatter_class=argparse.RawDescriptionHelpFormatter,
         )
-        p.add_argument("--json", type=Path, metavar="FILE", help="also write the report here as JSON")
+        p.add_argument("--json", type=json_file, metavar="FILE", help="also write the report here as JSON")
         p.set_defaults(fn=fn)
         return p
 

@@ -33,7 +33,7 @@ from fleet.analysis import summary as report
 from fleet.recording import node as recorder_node
 from fleet.runtime import die_with_parent, inproc, launcher
 from fleet.runtime.host import EXIT_STOPPED as EXIT_TERMINATED
-from fleet.runtime.rundir import new_run_dir
+from fleet.runtime.rundir import make_dir, new_run_dir
 
 RUNS_FILE = "runs.jsonl"
 WORKER_EXIT_S = 30.0  # a stopped sweep: how long a worker (a Zenoh run's launcher stopping its nodes) may take to exit
@@ -180,7 +180,7 @@ def run_all(
 ) -> dict[str, dict[str, Any]]:
     """Run every job whose key is not yet in ``out``'s runs file, ``jobs`` at a time; return
     every job's summary by key. Each finished run is appended to the runs file at once."""
-    out.mkdir(parents=True, exist_ok=True)
+    make_dir(out, "output directory")
     done = _done(out)
     todo = [j for j in jobs_list if j[0] not in done]
     total, t0 = len(jobs_list), time.monotonic()
@@ -269,7 +269,7 @@ def sweep(
     order: ``{"params": {name: value}, "summary": {...}}``. ``progress(done, total, eta_s)``
     is called as runs finish."""
     check(ref, params)
-    out.mkdir(parents=True, exist_ok=True)
+    make_dir(out, "output directory")
     (out / "sweep.json").write_text(
         json.dumps({"scenario": ref, "params": {p.name: list(p.values) for p in params}, "seeds": list(seeds)}, indent=1) + "\n"
     )

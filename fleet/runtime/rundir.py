@@ -20,10 +20,15 @@ def new_run_dir(name: str, out: Path | None, suffix: str = "") -> Path:
         while out.exists():
             n += 1
             out = base.with_name(f"{base.name}-{n}")
+    return make_dir(out)
+
+
+def make_dir(out: Path, what: str = "run directory") -> Path:
+    """``out`` created (with its parents) and absolute; :class:`RunError` (one line) if it cannot be."""
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise RunError(f"cannot create the run directory {exc.filename or out}: {exc.strerror}") from None
+        raise RunError(f"cannot create the {what} {exc.filename or out}: {exc.strerror}") from None
     return out.resolve()
 
 

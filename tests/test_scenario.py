@@ -86,7 +86,8 @@ def test_unreadable_scenario_files_are_one_line_errors(tmp_path):
 
 def test_cli_refuses_bad_input_with_one_line_and_exit_2(tmp_path):
     bad = _write(tmp_path, 'extends = "ch4-flock-30"\n[run]\nrobotz = 3\n')
-    nowhere = ["--summary-json", str(tmp_path / "no-such-dir" / "s.json"), "--transport", "inproc"]  # refused before the run
+    (tmp_path / "a-file").write_text("")
+    nowhere = ["--summary-json", str(tmp_path / "a-file" / "s.json"), "--transport", "inproc"]  # refused before the run
     for args in ([bad, "--transport", "inproc"], ["no-such-scenario"], ["--robots", "x"], ["--loss", "-1"], nowhere):
         r = subprocess.run([sys.executable, str(ROOT / "launch.py"), *args], capture_output=True, text=True, cwd=tmp_path)
         assert r.returncode == 2, (args, r.stderr)
@@ -126,3 +127,19 @@ def test_start_poses_meet_the_separation_and_are_kept_per_scenario_and_seed():
     assert robot.initial_poses(s, 3) == robot._place(s, 3) != robot.initial_poses(s, 4)
     bigger = s.replace(run={"robots": 40})
     assert len(robot.initial_poses(bigger, 3)) == 40  # another scenario, another placement
+
+
+def test_output_paths_and_ports_are_checked_when_the_command_line_is_read(tmp_path, capsys):
+    from fleet.cli import main
+
+    (tmp_path / "a-file").write_text("")
+    blocked = str(tmp_path / "a-file" / "x")
+    for argv, words in (
+        (["metrics", "no-such-run", "--summary-json", blocked], "a-file is a file, not a directory"),
+        (["plot", "no-such-run", "--out", blocked], "a-file is a file, not a directory"),
+        (["review", "no-such-run", "--web", "--port", "99999"], "a port is 1..65535"),
+        (["bench", "fanout", "--json", blocked], "a-file is a file, not a directory"),
+    ):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert words in err and err.startswith("error: ") and err.count("\n") == 1, err

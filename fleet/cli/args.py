@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 from collections.abc import Callable
+from pathlib import Path
 
 from fleet import plugins
 from fleet import scenario as sc
@@ -57,3 +59,44 @@ def id_list(text: str) -> list[int]:
     except ValueError:
         raise argparse.ArgumentTypeError(f"bad robot id list '{text}' (use e.g. 0-9,12)") from None
     return out
+
+
+def out_file(text: str) -> Path:
+    """An output file (``--json``, ``--summary-json``), checked when the command line is read
+    (its directory made if need be), not after the work that fills it."""
+    path = Path(text)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise argparse.ArgumentTypeError(f"cannot write {text}: {_why(path.parent, exc)}") from None
+    if path.is_dir() or not os.access(path.parent, os.W_OK):
+        raise argparse.ArgumentTypeError(f"cannot write {text}")
+    return path
+
+
+def _why(path: Path, exc: OSError) -> str:
+    """Why ``path`` could not be made: a file where a directory should be, or the system's word."""
+    blocker = next((p for p in (path, *path.parents) if p.exists()), None)
+    if blocker is not None and not blocker.is_dir():
+        return f"{blocker} is a file, not a directory"
+    return exc.strerror or str(exc)
+
+
+def out_dir(text: str) -> Path:
+    """An output directory (``fleet plot --out``), made when the command line is read."""
+    path = Path(text)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise argparse.ArgumentTypeError(f"cannot create {text}: {_why(path, exc)}") from None
+    return path
+
+
+def port(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = -1
+    if not 1 <= n <= 65535:
+        raise argparse.ArgumentTypeError(f"a port is 1..65535, got {text!r}")
+    return n

@@ -9,13 +9,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from fleet.bench import claims, fanout, floor, inproc, jsonable, latency, machine, overhead, recorder, runtime, soak
-from fleet.cli.args import Parser, UsageError, id_list, number_arg
+from fleet.cli.args import Parser, UsageError, id_list, number_arg, out_file
 from fleet.nodes import onboard
 
 POSITIVE = number_arg(0.0, lo_open=True)
@@ -62,19 +61,6 @@ def onboard_list(text: str) -> list[str]:
     if bad or len(set(out)) != len(out):
         raise argparse.ArgumentTypeError(f"onboard loops: {text!r} (choose distinct ones from {', '.join(onboard.CHOICES)})")
     return out
-
-
-def json_file(text: str) -> Path:
-    """``--json FILE``: a file that can be written, checked before the benchmark runs (its
-    directory is made if need be), not after minutes of measuring."""
-    path = Path(text)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise argparse.ArgumentTypeError(f"cannot write {text}: {exc.strerror}") from None
-    if path.is_dir() or not os.access(path.parent, os.W_OK):
-        raise argparse.ArgumentTypeError(f"cannot write {text}")
-    return path
 
 
 def row_list(text: str) -> list[str]:
@@ -178,7 +164,7 @@ def register(sub: Any) -> None:
         "bench", help="benchmarks: in-process throughput, runtime scaling, radio fan-out, recorder cost, Chapter 4 claims"
     )
     b.add_argument("--quick", action="store_true", help="run every benchmark at tiny sizes (a check that they work)")
-    b.add_argument("--json", type=json_file, metavar="FILE", help="with --quick: write every report here as JSON")
+    b.add_argument("--json", type=out_file, metavar="FILE", help="with --quick: write every report here as JSON")
     b.set_defaults(fn=cmd_quick)
     bs = b.add_subparsers(dest="bench", parser_class=Parser)
 
@@ -193,7 +179,7 @@ def register(sub: Any) -> None:
             description=doc,
             formatter_class=argparse.RawDescriptionHelpFormatter,
         )
-        p.add_argument("--json", type=json_file, metavar="FILE", help="also write the report here as JSON")
+        p.add_argument("--json", type=out_file, metavar="FILE", help="also write the report here as JSON")
         p.set_defaults(fn=fn)
         return p
 

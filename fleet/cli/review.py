@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from fleet.analysis import summary as report
-from fleet.cli.args import UsageError
+from fleet.cli.args import UsageError, out_dir, out_file, port
 from fleet.recording import plots, readback, tools
 from fleet.runtime.children import sigterm_raises
 
@@ -154,18 +154,18 @@ def register(sub: Any) -> None:
     rv.add_argument("--no-viewer", action="store_true", help="only print the summary")
     rv.add_argument("--web", action="store_true", help="serve the recording to Rerun's web viewer (no display needed)")
     rv.add_argument("--bind", default="127.0.0.1", help="--web: the address to serve on (default 127.0.0.1 only)")
-    rv.add_argument("--port", type=int, help="--web: the web viewer's port (default: a free one)")
+    rv.add_argument("--port", type=port, help="--web: the web viewer's port (default: a free one)")
     rv.set_defaults(fn=cmd_review)
     me = sub.add_parser("metrics", help="recompute a run's metrics from its recording alone")
     me.add_argument("recording", type=Path, help=".rrd file (or a run directory)")
-    me.add_argument("--summary-json", type=Path, help="write the recomputed summary here as JSON")
+    me.add_argument("--summary-json", type=out_file, help="write the recomputed summary here as JSON")
     me.add_argument(
         "--compare", type=Path, metavar="SUMMARY_JSON", help="check against a run's summary.json (exit 1 if different)"
     )
     me.set_defaults(fn=cmd_metrics)
     pl = sub.add_parser("plot", help="render thesis-style figures (PNG) from a run's recording")
     pl.add_argument("run", type=Path, help="run directory (or its recording.rrd), or a sweep directory")
-    pl.add_argument("--out", type=Path, help="output directory (default <run-dir>/plots)")
+    pl.add_argument("--out", type=out_dir, help="output directory (default <run-dir>/plots)")
     pl.add_argument("--times", help="snapshot times in seconds, e.g. 0,10,30,60")
     pl.add_argument("--metric", help="a sweep: the summary key to draw (default max_tracking_error_m)")
     pl.add_argument("--x", help="a sweep: the parameter along x (default: the first one that varies)")

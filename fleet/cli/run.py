@@ -6,7 +6,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 import signal
 import sys
 from collections.abc import Iterator
@@ -17,7 +16,7 @@ from typing import Any
 from fleet import scenario as sc
 from fleet.analysis import summary as report
 from fleet.analysis.record import fits
-from fleet.cli.args import DEFAULT_SCENARIO, UsageError, id_list, number_arg
+from fleet.cli.args import DEFAULT_SCENARIO, UsageError, id_list, number_arg, out_file
 from fleet.recording import node as recorder_node
 from fleet.recording.sink import RerunSink
 from fleet.recording.tools import NO_DISPLAY, RecorderError, check_url, display_available
@@ -41,7 +40,7 @@ def add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--clock", choices=("lockstep", "realtime"), help="default lockstep")
     p.add_argument("--rate", type=float, help="realtime clock: sim seconds per wall second (default 1)")
     p.add_argument("--out", type=Path, help="run directory (default runs/<scenario>-<timestamp>/)")
-    p.add_argument("--summary-json", type=Path, help="write the summary here as JSON")
+    p.add_argument("--summary-json", type=out_file, help="write the summary here as JSON")
     g = p.add_argument_group("radio impairments (override the scenario)")
     g.add_argument("--loss", type=NONNEG, help="long-run loss probability")
     g.add_argument("--burst-len", type=NONNEG, help="mean burst length (1 = Bernoulli)")
@@ -135,10 +134,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     args.rate = 1.0 if args.rate is None else args.rate
     s = resolve_scenario(args)
     fits(s)  # a record this machine cannot hold: said before anything is created
-    if args.summary_json is not None:  # and a summary that could not be written at the end
-        where = args.summary_json.parent
-        if not where.is_dir() or not os.access(where, os.W_OK) or args.summary_json.is_dir():
-            raise UsageError(f"--summary-json {args.summary_json}: cannot write there (no such directory, or not writable)")
     if args.transport == "inproc" and (args.listen or args.robot_ids is not None):
         raise UsageError("--transport inproc runs the whole fleet in one process: drop --listen/--robot-ids")
     if args.transport == "inproc":

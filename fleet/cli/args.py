@@ -14,6 +14,7 @@ from fleet import scenario as sc
 from fleet.recording.readback import ReadbackError
 from fleet.recording.tools import RecorderError
 from fleet.runtime import RunError
+from fleet.runtime.rundir import make_dir, why_not_made
 
 DEFAULT_SCENARIO = "ch4-flock-30"
 
@@ -68,27 +69,19 @@ def out_file(text: str) -> Path:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise argparse.ArgumentTypeError(f"cannot write {text}: {_why(path.parent, exc)}") from None
+        raise argparse.ArgumentTypeError(f"cannot write {text}: {why_not_made(path.parent, exc)}") from None
     if path.is_dir() or not os.access(path.parent, os.W_OK):
         raise argparse.ArgumentTypeError(f"cannot write {text}")
     return path
-
-
-def _why(path: Path, exc: OSError) -> str:
-    """Why ``path`` could not be made: a file where a directory should be, or the system's word."""
-    blocker = next((p for p in (path, *path.parents) if p.exists()), None)
-    if blocker is not None and not blocker.is_dir():
-        return f"{blocker} is a file, not a directory"
-    return exc.strerror or str(exc)
 
 
 def out_dir(text: str) -> Path:
     """An output directory (``fleet plot --out``), made when the command line is read."""
     path = Path(text)
     try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise argparse.ArgumentTypeError(f"cannot create {text}: {_why(path, exc)}") from None
+        make_dir(path, "output directory")
+    except RunError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
     return path
 
 

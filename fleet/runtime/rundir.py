@@ -28,8 +28,16 @@ def make_dir(out: Path, what: str = "run directory") -> Path:
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise RunError(f"cannot create the {what} {exc.filename or out}: {exc.strerror}") from None
+        raise RunError(f"cannot create the {what} {exc.filename or out}: {why_not_made(out, exc)}") from None
     return out.resolve()
+
+
+def why_not_made(path: Path, exc: OSError) -> str:
+    """Why directory ``path`` could not be made: a file where a directory should be, or the system's word."""
+    blocker = next((p for p in (path, *path.parents) if p.exists()), None)
+    if blocker is not None and not blocker.is_dir():
+        return f"{blocker} is a file, not a directory"
+    return exc.strerror or str(exc)
 
 
 def write_run_json(run_dir: Path, info: dict[str, Any]) -> None:

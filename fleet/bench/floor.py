@@ -95,7 +95,7 @@ def _floor_robot(
     tick_s = s.run.tick_s
     radio_every = max(1, round(s.radio.period_s / tick_s))
     stats_every = max(1, round(1.0 / tick_s))
-    with transport.open_session(transport.client_config([endpoint]), timeout_s=60.0) as z:
+    with transport.closing(transport.open_session(transport.client_config([endpoint]), timeout_s=60.0)) as z:
 
         def fifo(k: str) -> Any:
             return z.declare_subscriber(k, zenoh.handlers.FifoChannel(transport.FIFO_CAPACITY))
@@ -181,7 +181,7 @@ def run_floor(n: int, duration_s: float, tmp: Path) -> dict[str, Any]:
 
         from fleet.wire import keys
 
-        with transport.open_session(transport.router_config([endpoint])) as z:
+        with transport.closing(transport.open_session(transport.router_config([endpoint]))) as z:
             deadline = time.monotonic() + READY_TIMEOUT_S
             while sum((tmp / f"ready-{i}").exists() for i in range(n)) < n:
                 if time.monotonic() > deadline:

@@ -53,7 +53,7 @@ def _peer(role: int, mode: str, endpoint: str, run: str, pings: int, out: Path, 
 
     total = pings + WARMUP
     rtts: list[float] = []
-    with transport.open_session(transport.client_config([endpoint]), timeout_s=30.0) as z:
+    with transport.closing(transport.open_session(transport.client_config([endpoint]), timeout_s=30.0)) as z:
         if mode == "emulator":
             from fleet.sim import cells
             from fleet.wire import messages as m
@@ -136,7 +136,7 @@ def run_pings(pings: int, tmp: Path) -> dict[str, list[float]]:
                     finally:
                         os._exit(code)
                 pids.append(pid)
-        with transport.open_session(transport.router_config([endpoint])):
+        with transport.closing(transport.open_session(transport.router_config([endpoint]))):
             for mode in MODES:
                 (tmp / f"go-{mode}").touch()
                 for pid in pids[:2]:

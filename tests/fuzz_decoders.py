@@ -1,7 +1,9 @@
 """Coverage-guided fuzzing of everything a process does with bytes from the wire (atheris):
 the codec of every registered message type, the run checks of fleet.wire.limits, the cell
 names of keys, the key parser and the tick stamps. Any exception but the ones these
-functions document (DecodeError, ValueError, KeyError) is a crash.
+functions document (DecodeError, ValueError, KeyError) is a crash. The compiled decoders
+and signature check (fleet/wire/_wire.c, where built) run on the same bytes and must agree
+with the Python ones (a disagreement is a crash too).
 
 A short run is part of the tests (tests/test_fuzz.py); a long one:
 ``python tests/fuzz_decoders.py -max_total_time=3600``.
@@ -16,7 +18,7 @@ import atheris
 with atheris.instrument_imports():
     from fleet import plugins
     from fleet.runtime import transport
-    from fleet.wire import cellid, keys, limits
+    from fleet.wire import cellid, fast, keys, limits
     from fleet.wire import messages as m
 
 plugins.load()
@@ -25,17 +27,51 @@ LIM = limits.RunLimits(robots=30, ticks=1200, nodes=frozenset({-1, 0, 1, *range(
 RUN = "ch4-flock-30-0123abcd"
 
 
+SECRET = bytes(range(32))
+
+
+def python_decode(cls: type, payload: bytes) -> object:
+    """The Python codec alone, its compiled decoder set aside; None where it refuses."""
+    codec = m._CODECS[cls]
+    held, codec.fast = codec.fast, None
+    try:
+        return codec.decode(payload)
+    except m.DecodeError:
+        return None
+    finally:
+        codec.fast = held
+
+
 def one(data: bytes) -> None:
     fdp = atheris.FuzzedDataProvider(data)
-    what = fdp.ConsumeIntInRange(0, 3)
+    what = fdp.ConsumeIntInRange(0, 4)
     if what == 0:  # a payload for a type the topic names, or whatever its header says
         expected = TYPES[fdp.ConsumeIntInRange(0, len(TYPES) - 1)] if fdp.ConsumeBool() else None
+        payload = fdp.ConsumeBytes(fdp.remaining_bytes())
+        cls = (
+            expected
+            if expected is not None
+            else (m._BY_ID[payload[1]].cls if len(payload) > 1 and payload[1] in m._BY_ID else None)
+        )
+        compiled = m._CODECS[cls].fast if cls is not None else None
+        if compiled is not None:  # the compiled decoder accepts exactly what Python accepts
+            c, p = compiled(payload), python_decode(cls, payload)
+            if (c is None) != (p is None) or (c is not None and m.encode(c) != m.encode(p)):
+                raise AssertionError(f"compiled and Python decoders disagree on {payload!r}: {c!r} vs {p!r}")
         try:
-            msg = m.decode(fdp.ConsumeBytes(fdp.remaining_bytes()), expected)
+            msg = m.decode(payload, expected)
         except m.DecodeError:
             return
         limits.check(msg, LIM)
         m.encode(msg)
+    elif what == 4:  # a signed sample's attachment, right or wrong
+        key, payload, att = fdp.ConsumeBytes(40), fdp.ConsumeBytes(100), fdp.ConsumeBytes(fdp.remaining_bytes())
+        if len(att) % 2:  # half of them made valid
+            att = att[:8] + transport.sign_py(SECRET, key, payload, att[:8])
+        if fast.wire is not None and fast.wire.verify(SECRET, key, payload, att) != transport.verified_py(
+            SECRET, key, payload, att
+        ):
+            raise AssertionError(f"compiled and Python signature checks disagree on {att!r}")
     elif what == 1:  # a key expression
         try:
             keys.split_key(RUN, fdp.ConsumeUnicodeNoSurrogates(200))

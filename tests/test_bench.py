@@ -262,9 +262,9 @@ def test_scale_rows_are_the_median_run_and_ratios_come_from_them():
     assert med["real_time_factor_range"] == [0.5, 0.9] and med["robot_cpu_per_sim_s_range"] == [0.02, 0.04]
     assert rt._median_row([run(0.9, 0.02), run(0.5, 0.04)])["real_time_factor"] == 0.5  # the lower middle
     rows = [rt._median_row([run(0.8, 0.02)]), rt._median_row([run(0.4, 0.05, "python")])]
-    (r,) = rt._ratios(rows, ("c", "python"))
+    (r,) = rt._ratios(rows, [rt.variant("c", "auto"), rt.variant("python", "auto")])
     assert r["rtf_ratio"] == approx(2.0) and r["robot_cpu_ratio"] == approx(2.5)
-    assert rt._ratios(rows, ("auto",)) == []
+    assert rt._ratios(rows, [rt.variant("auto", "auto")]) == []
 
 
 def test_cpu_parts_are_the_steady_windows_differences_per_sim_second():

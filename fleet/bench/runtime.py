@@ -42,9 +42,10 @@ from pathlib import Path
 from typing import Any
 
 from fleet.bench import say, sizes_text, threads
-from fleet.nodes.onboard import ENV
+from fleet.nodes import onboard as onboard_loop
 from fleet.runtime import RunError
 from fleet.runtime.children import sigterm_raises
+from fleet.wire import fast
 
 BASE_SCENARIO = "ch4-flock-30"
 BASE_HALF_M = 20.0  # the start box's half side at 30 robots, scaled with sqrt(n / 30)
@@ -203,13 +204,16 @@ def main(
     repeats: int = 1,
     onboard: tuple[str, ...] = ("auto",),
     record: bool = False,
+    wire: tuple[str, ...] = ("auto",),
 ) -> dict[str, Any]:
     """Run every clock at every size with every onboard loop (``FLEET_ONBOARD``: ``auto``,
-    ``c``, ``python``), ``repeats`` times each, interleaved (after the equivalence check if
-    asked for); the report. A row is the run of median real-time factor among its repeats
-    (a measured run, every number of it), with the repeats' range beside it; with two onboard
-    loops, ``onboard_ratios`` holds each clock and size's ratios between them. ``record``: the
-    recorder on (the Rerun recording is written and then deleted)."""
+    ``c``, ``python``) and every wire path (``FLEET_WIRE``, the same choices), ``repeats``
+    times each, interleaved (after the equivalence check if asked for); the report. A row is
+    the run of median real-time factor among its repeats (a measured run, every number of it),
+    with the repeats' range beside it; with two variants (two onboard loops or two wire
+    paths), ``onboard_ratios`` holds each clock and size's ratios between them. ``record``:
+    the recorder on (the Rerun recording is written and then deleted)."""
+    variants = [(o, w) for o in onboard for w in wire]
     rows: list[dict[str, Any]] = []
     equivalence = None
     strays = 0
@@ -237,20 +241,22 @@ def main(
                 "inproc_sha256": i["trajectory_sha256"],
                 "identical": z["trajectory_sha256"] == i["trajectory_sha256"],
             }
-        runs: dict[tuple[str, int, str], list[dict[str, Any]]] = {}
+        runs: dict[tuple[str, int, str, str], list[dict[str, Any]]] = {}
         for rep in range(repeats):
             for clock in clocks:
                 for n in sizes:
-                    for choice in onboard:
+                    for o, w in variants:
                         args = [str(scenario_file(tmp, n)), "--duration-s", str(duration_s), "--clock", clock]
-                        summ = launch(tmp, args, env={ENV: choice}, record=record)
+                        summ = launch(tmp, args, env={onboard_loop.ENV: o, fast.ENV: w}, record=record)
                         strays += summ["stray_processes"]
-                        runs.setdefault((clock, n, choice), []).append(row(clock, n, summ, os.getloadavg()[0], choice))
-                        say(f"  {clock} {n} onboard {choice} (run {rep + 1}/{repeats}): RTF {summ['real_time_factor']:.2f}")
+                        runs.setdefault((clock, n, o, w), []).append(row(clock, n, summ, os.getloadavg()[0], o, w))
+                        say(f"  {clock} {n} onboard {o} wire {w} (run {rep + 1}/{repeats}): RTF {summ['real_time_factor']:.2f}")
         rows = [_median_row(r) for r in runs.values()]
     command = f"fleet bench scale --sizes {sizes_text(sizes)} --clocks {','.join(clocks)} --duration-s {duration_s:g}"
-    command += (f" --repeats {repeats}" if repeats > 1 else "") + (
-        f" --onboard {','.join(onboard)}" if onboard != ("auto",) else ""
+    command += (
+        (f" --repeats {repeats}" if repeats > 1 else "")
+        + (f" --onboard {','.join(onboard)}" if onboard != ("auto",) else "")
+        + (f" --wire {','.join(wire)}" if wire != ("auto",) else "")
     )
     command += " --record" if record else ""
     return {
@@ -264,11 +270,12 @@ def main(
             "check_equivalence": check_equivalence,
             "repeats": repeats,
             "onboard": list(onboard),
+            "wire": list(wire),
             "record": record,
         },
         "equivalence": equivalence,
         "rows": rows,
-        "onboard_ratios": _ratios(rows, onboard),
+        "onboard_ratios": _ratios(rows, [variant(o, w) for o, w in variants]),
         "stray_processes": strays,
     }
 
@@ -285,13 +292,18 @@ def _median_row(rows: list[dict[str, Any]]) -> dict[str, Any]:
     return med
 
 
-def _ratios(rows: list[dict[str, Any]], onboard: tuple[str, ...]) -> list[dict[str, Any]]:
-    """With two onboard loops: per clock and size, the first's RTF over the second's and the
-    second's robot CPU over the first's (both > 1 when the first is the faster)."""
-    if len(onboard) != 2:
+def variant(onboard: str, wire: str) -> str:
+    """A row's onboard loop and wire path, as the ratios name them."""
+    return f"onboard {onboard}, wire {wire}"
+
+
+def _ratios(rows: list[dict[str, Any]], variants: list[str]) -> list[dict[str, Any]]:
+    """With two variants (:func:`variant`): per clock and size, the first's RTF over the
+    second's and the second's robot CPU over the first's (both > 1 when the first is the faster)."""
+    if len(variants) != 2:
         return []
-    a, b = onboard
-    by = {(r["clock"], r["robots"], r["onboard"]): r for r in rows}
+    a, b = variants
+    by = {(r["clock"], r["robots"], variant(r["onboard"], r.get("wire", "auto"))): r for r in rows}
     out = []
     for clock, n, choice in by:
         if choice == a and (clock, n, b) in by:
@@ -307,13 +319,14 @@ def _ratios(rows: list[dict[str, Any]], onboard: tuple[str, ...]) -> list[dict[s
     return out
 
 
-def row(clock: str, n: int, x: dict[str, Any], load_1min: float, onboard: str = "auto") -> dict[str, Any]:
+def row(clock: str, n: int, x: dict[str, Any], load_1min: float, onboard: str = "auto", wire: str = "auto") -> dict[str, Any]:
     """One table row: the summary's fields and what the table derives from them."""
     sim, wall = x["duration_s"], x["wall_s"]
     return {
         "clock": clock,
         "robots": n,
         "onboard": onboard,
+        "wire": wire,
         **{k: x.get(k) for k in FIELDS},
         "processes_total": x["processes"] + 1,  # the launcher too
         "robot_cpu_per_sim_s": x["cpu_s_robot_mean"] / sim,
@@ -337,10 +350,10 @@ def render(report: dict[str, Any]) -> str:
             f"zenoh {e['zenoh_sha256'][:16]} inproc {e['inproc_sha256'][:16]} -> {'identical' if e['identical'] else 'DIFFERENT'}\n"
         )
     out.append(
-        "| clock | robots | onboard | processes | real-time factor (range) | deadline misses | max lateness ms | launch to first tick s "
+        "| clock | robots | onboard | wire | processes | real-time factor (range) | deadline misses | max lateness ms | launch to first tick s "
         "| robot CPU s/sim s (range) | robot in tick() | robot RSS MB | robot PSS MB | launcher CPU s/sim s | crashed | load avg |"
     )
-    out.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    out.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     span = lambda x, k, f: "" if len(x.get("repeats", ())) < 2 else f" ({x[k + '_range'][0]:{f}}-{x[k + '_range'][1]:{f}})"  # noqa: E731
     for x in report["rows"]:
         rt = x["clock"] == "realtime"
@@ -348,7 +361,7 @@ def render(report: dict[str, Any]) -> str:
         late = f"{x['max_lateness_ms']:.0f}" if rt else "-"
         busy = "nan" if x["robot_busy_share"] is None else f"{100 * x['robot_busy_share']:.0f}"
         out.append(
-            f"| {x['clock']} | {x['robots']} | {x['onboard']} | {x['processes_total']} "
+            f"| {x['clock']} | {x['robots']} | {x['onboard']} | {x.get('wire', 'auto')} | {x['processes_total']} "
             f"| {_f(x['real_time_factor'], '.2f')}{span(x, 'real_time_factor', '.2f')} | {miss} | {late} "
             f"| {_f(x['time_to_first_tick_s'], '.2f')} | {_f(x['robot_cpu_per_sim_s'], '.3f')}{span(x, 'robot_cpu_per_sim_s', '.3f')} "
             f"| {busy} % "
@@ -356,7 +369,8 @@ def render(report: dict[str, Any]) -> str:
             f"| {x['robots_crashed']} | {x['load_1min']:.1f} |"
         )
     if report.get("onboard_ratios"):
-        a, b = report["params"]["onboard"]
+        p = report["params"]
+        a, b = [variant(o, w) for o in p["onboard"] for w in p.get("wire", ["auto"])]
         out.append(f"\n| clock | robots | RTF {a} / {b} | robot CPU {b} / {a} |\n|---|---|---|---|")
         for r in report["onboard_ratios"]:
             out.append(f"| {r['clock']} | {r['robots']} | {r['rtf_ratio']:.2f} | {r['robot_cpu_ratio']:.2f} |")

@@ -23,6 +23,8 @@ from fleet import plugins
 from fleet import scenario as sc
 from fleet.cli import bench, live, review, run, study, sweep
 from fleet.cli.args import ONE_LINE_ERRORS, Parser, UsageError  # noqa: F401 (UsageError: the CLI's error type)
+from fleet.nodes import onboard
+from fleet.wire import fast
 
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
@@ -58,8 +60,19 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _check_environment() -> None:
+    """Refuse, in one line, an environment variable that chooses what cannot be:
+    ``FLEET_WIRE`` and ``FLEET_ONBOARD`` (an unknown value, or ``c`` without the extension)."""
+    try:
+        fast.check()
+        onboard.kernel()
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     try:
+        _check_environment()
         plugins.load()
         args = build_parser().parse_args(argv)
         return int(args.fn(args) or 0)

@@ -16,6 +16,7 @@ from typing import Any
 from fleet.bench import claims, fanout, floor, inproc, jsonable, latency, machine, overhead, recorder, runtime, soak
 from fleet.cli.args import Parser, UsageError, id_list, number_arg, out_file
 from fleet.nodes import onboard
+from fleet.wire import fast
 
 POSITIVE = number_arg(0.0, lo_open=True)
 CLOCKS = ("lockstep", "realtime")
@@ -55,12 +56,17 @@ def clock_list(text: str) -> list[str]:
     return out
 
 
-def onboard_list(text: str) -> list[str]:
-    out = text.split(",")
-    bad = [c for c in out if c not in onboard.CHOICES]
-    if bad or len(set(out)) != len(out):
-        raise argparse.ArgumentTypeError(f"onboard loops: {text!r} (choose distinct ones from {', '.join(onboard.CHOICES)})")
-    return out
+def choice_list(what: str, choices: tuple[str, ...]) -> Callable[[str], list[str]]:
+    """An option's parser: distinct values of ``choices``, comma-separated."""
+
+    def parse(text: str) -> list[str]:
+        out = text.split(",")
+        bad = [c for c in out if c not in choices]
+        if bad or len(set(out)) != len(out):
+            raise argparse.ArgumentTypeError(f"{what}: {text!r} (choose distinct ones from {', '.join(choices)})")
+        return out
+
+    return parse
 
 
 def row_list(text: str) -> list[str]:
@@ -85,7 +91,14 @@ def cmd_inproc(args: argparse.Namespace) -> int:
 
 def cmd_scale(args: argparse.Namespace) -> int:
     report = runtime.main(
-        args.sizes, args.clocks, args.duration_s, args.check_equivalence, args.repeats, tuple(args.onboard), args.record
+        args.sizes,
+        args.clocks,
+        args.duration_s,
+        args.check_equivalence,
+        args.repeats,
+        tuple(args.onboard),
+        args.record,
+        tuple(args.wire),
     )
     return _done(report, runtime.render, args)
 
@@ -201,9 +214,16 @@ def register(sub: Any) -> None:
     p.add_argument("--record", action="store_true", help="with the recorder (its .rrd is deleted after each run)")
     p.add_argument(
         "--onboard",
-        type=onboard_list,
+        type=choice_list("onboard loops", onboard.CHOICES),
         default=["auto"],
         help="the robots' onboard loops to run side by side: c, python or auto (default auto; c,python gives their ratios)",
+    )
+    p.add_argument(
+        "--wire",
+        type=choice_list("wire paths", fast.CHOICES),
+        default=["auto"],
+        help="every process's per-sample path (signing, decoding) to run side by side: c, python or auto "
+        "(default auto; c,python gives their ratios; with --onboard, every pair: two in all for ratios)",
     )
 
     p = add("floor", floor, cmd_floor)

@@ -41,7 +41,7 @@ import zenoh
 from fleet import nodes
 from fleet.runtime import auth
 from fleet.sim import cells
-from fleet.wire import keys
+from fleet.wire import fast, keys
 from fleet.wire import messages as m
 from fleet.wire.limits import MAX_PAYLOAD, RunLimits, check
 
@@ -56,9 +56,11 @@ SUMMARY_EVERY_S = 10.0  # at most one summary line about dropped samples per thi
 FIFO_CAPACITY = 1 << 16  # samples a subscriber holds before Zenoh waits (never, if drained)
 POLL_BUDGET = 1 << 14  # items one poll() returns at most: a flood that outpaces decoding must not keep it from returning
 FLUSH_S = 5.0  # flush(): the longest wait for the router's answer
+KEYS_CACHE_MAX = 8192  # data keys whose topic, cell and decoder are kept (a few per robot and cell)
 _STAMP = struct.Struct("<q")
 _PUT = zenoh.SampleKind.PUT
 _AT = struct.Struct("<d")
+_wire = fast.wire
 
 
 # ----------------------------------------------------------------------------- configuration
@@ -169,11 +171,24 @@ def key(run: str, topic: str) -> str:
 # ----------------------------------------------------------------------------- stamps
 
 
-def sign(secret: bytes, key_expr: bytes, payload: bytes, stamp_bytes: bytes) -> bytes:
+def sign_py(secret: bytes, key_expr: bytes, payload: bytes, stamp_bytes: bytes) -> bytes:
     """The signature of a sample: keyed BLAKE2b (a MAC by design, RFC 7693) of its key, stamp
     and payload under the run's secret, :data:`TAG_BYTES` long (2.5x cheaper than HMAC-SHA256
     for a sample's ~100 bytes; every sample is signed once and checked by each receiver)."""
     return blake2b(key_expr + b"\0" + stamp_bytes + payload, key=secret, digest_size=TAG_BYTES).digest()
+
+
+def verified_py(secret: bytes, key_expr: bytes, payload: bytes, att: bytes) -> bytes | None:
+    """``att`` (a stamp, then its :func:`sign` signature) without the signature if that is the
+    sample's signature (compared in constant time), else ``None``."""
+    if len(att) < TAG_BYTES or not hmac.compare_digest(att[-TAG_BYTES:], sign_py(secret, key_expr, payload, att[:-TAG_BYTES])):
+        return None
+    return att[:-TAG_BYTES]
+
+
+# the two on every sample's path: compiled, the same bytes, where fleet.wire.fast is built
+sign = sign_py if _wire is None else _wire.sign
+verified = verified_py if _wire is None else _wire.verify
 
 
 def stamp(k: int) -> bytes:
@@ -246,9 +261,8 @@ class Bus:
         self._subs: list[Any] = []
         self._fifos: list[Any] = []  # data subscribers with FIFO channels, drained by poll()
         self._spill: list[Any] = []  # what undeclared cell subscribers held, for the next poll
-        self._keys: dict[str, tuple[str, cells.Cell | None, bytes]] = {}  # key expression -> (topic, cell, its bytes)
+        self._keys: dict[str, tuple[str, cells.Cell | None, bytes, Any]] = {}  # key expression -> _route()
         self._pubs: OrderedDict[tuple[str, cells.Cell | None], tuple[zenoh.Publisher, bytes]] = OrderedDict()  # LRU
-        self._types: dict[str, type | None] = {}
         self.malformed = 0
         self.malformed_by_cause: Counter[str] = Counter()  # causes of fleet.wire.limits.CAUSES
         self._throttle = Throttle()
@@ -459,13 +473,19 @@ class Bus:
         self.malformed_by_cause[cause] += 1
         self._throttle.note(cause, key_expr, detail)
 
-    def _split(self, key_expr: str) -> tuple[str, cells.Cell | None, bytes]:
-        """:func:`fleet.wire.keys.split_key` and the key encoded (for the signature), cached: a
-        run has a few keys per robot and cell."""
+    def _route(self, key_expr: str) -> tuple[str, cells.Cell | None, bytes, Any]:
+        """What a data key says: its topic and cell (:func:`fleet.wire.keys.split_key`), the
+        key encoded (for the signature) and the decoder of the topic's message type (``None``:
+        the fleet has no type for it); cached, a run has a few keys per robot and cell."""
         got = self._keys.get(key_expr)
         if got is None:
-            got = (*keys.split_key(self.run, key_expr), key_expr.encode())  # raises for a foreign or garbled key
-            if len(self._keys) > 8192:
+            topic, cell = keys.split_key(self.run, key_expr)  # raises for a foreign or garbled key
+            try:
+                decode = m.decoder(m.type_of(topic))
+            except KeyError:
+                decode = None
+            got = (topic, cell, key_expr.encode(), decode)
+            if len(self._keys) > KEYS_CACHE_MAX:
                 self._keys.clear()
             self._keys[key_expr] = got
         return got
@@ -475,8 +495,12 @@ class Bus:
         try:
             if request:
                 topic, cell = keys.topic_from_key(self.run, key_expr)[len(keys.request_topic("")) :], None
+                try:
+                    decode = m.decoder(m.type_of(topic))
+                except KeyError:
+                    decode = None
             else:
-                topic, cell, key_bytes = self._split(key_expr)
+                topic, cell, key_bytes, decode = self._route(key_expr)
         except KeyError:
             self.drop("foreign key", key_expr)
             return None
@@ -490,29 +514,21 @@ class Bus:
         raw = sample.attachment
         att = raw.to_bytes() if raw is not None else b""
         if self.secret is not None and not request:
-            if len(att) < TAG_BYTES or not hmac.compare_digest(
-                att[-TAG_BYTES:], sign(self.secret, key_bytes, payload, att[:-TAG_BYTES])
-            ):
+            got = verified(self.secret, key_bytes, payload, att)
+            if got is None:
                 self.drop("unsigned", key_expr)
                 return None
-            att = att[:-TAG_BYTES]
+            att = got
         elif not request and len(att) in (TAG_BYTES, _STAMP.size + TAG_BYTES):
             att = att[:-TAG_BYTES]  # a listener without the run's secret reads signed samples unchecked
-        cls = self._types.get(topic, Ellipsis)
-        if cls is Ellipsis:
-            try:
-                cls = m.type_of(topic)
-            except KeyError:
-                cls = None
-            self._types[topic] = cls
-        if cls is None:
+        if decode is None:
             self.drop("no message type for this topic", key_expr)
             return None
         if len(payload) > MAX_PAYLOAD:
             self.drop("oversized", key_expr, f"{len(payload)} bytes")
             return None
         try:
-            msg = m.decode(payload, expected=cls)
+            msg = decode(payload)
         except m.DecodeError as exc:
             self.drop("undecodable", key_expr, str(exc))
             return None

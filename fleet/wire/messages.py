@@ -20,7 +20,7 @@ import typing
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
-from fleet.wire import keys
+from fleet.wire import fast, keys
 
 VERSION = 5  # 2: manifests name the spatial cell; 3: node reports count drops by cause; 4: radio stats;
 # 5: telemetry counts stale and forgotten neighbours
@@ -127,6 +127,13 @@ class _Codec:
         # (hundreds of records, every node decodes it every tick) is the same for many ticks,
         # and one tuple for all of them also makes the receivers' caches keyed on it hit
         self.tails: dict[bytes, tuple[Any, ...]] = {}
+        # a fixed-length type decoded in one C call where the extension is built
+        # (fleet/wire/fast.py): it accepts only what decode() below accepts; None otherwise
+        self.fast = (
+            fast.wire.Decoder(cls, tuple(fields), "".join(scal), VERSION, cls.TYPE)
+            if fast.wire is not None and self.tail is None and self.plain
+            else None
+        )
 
     def encode(self, msg: Any) -> bytes:
         vals = self.values(msg)
@@ -143,6 +150,8 @@ class _Codec:
         return msg
 
     def decode(self, data: bytes) -> Any:
+        if self.fast is not None and (msg := self.fast(data)) is not None:
+            return msg
         n = self.head.size
         if len(data) < n:
             raise DecodeError(f"{self.cls.__name__}: {len(data)} bytes, need at least {n}")
@@ -387,6 +396,12 @@ def layout_of(cls: type) -> tuple[list[str], str | None, tuple[type, ...]]:
 
 def encode(msg: Message) -> bytes:
     return _CODECS[type(msg)].encode(msg)
+
+
+def decoder(cls: type) -> Any:
+    """The function that decodes a payload of message type ``cls`` (what :func:`decode` calls
+    for ``expected=cls``, for a payload already ``bytes``); raises :class:`DecodeError`."""
+    return _CODECS[cls].decode
 
 
 def decode(data: bytes, expected: type | None = None) -> Message:

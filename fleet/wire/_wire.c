@@ -1,0 +1,359 @@
+/* The per-sample path of the wire, compiled: what every process does to each sample it
+ * sends or receives, without the Python around it (fleet/wire/fast.py wraps it).
+ *
+ *   sign(secret, key, payload, stamp)    keyed BLAKE2b (RFC 7693), 16 bytes, of
+ *                                         key + b"\0" + stamp + payload: the same bytes as
+ *                                         hashlib.blake2b(..., key=secret, digest_size=16)
+ *   verify(secret, key, payload, att)    att = stamp + signature: the stamp if the signature
+ *                                         is the sample's (compared in constant time), else None
+ *   Decoder(cls, names, codes, version, type_id)(payload)
+ *                                         a message of a fixed-length type (no variable-length
+ *                                         field), or None if the payload is not exactly one
+ *
+ * The decoder accepts a payload only if the Python codec (fleet/wire/messages.py) would: the
+ * exact length, the version and type bytes, every f64 finite. On None the caller runs the
+ * Python codec, which says what is wrong; so no error text lives here, and a payload this
+ * rejects and Python accepts (there should be none: tests/test_fast_wire.py) still decodes.
+ * It reads nothing beyond the payload's length, which it checks first; it builds the message
+ * as the Python codec's fast path does (object.__new__ and the attributes set without the
+ * frozen dataclass's __setattr__).
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+
+#if !PY_LITTLE_ENDIAN
+#error "the wire is little-endian and this reads it in place"
+#endif
+
+/* ------------------------------------------------------------------ BLAKE2b (RFC 7693) */
+
+#define B2_BLOCK 128
+#define B2_KEY_MAX 64
+#define TAG_BYTES 16
+
+typedef struct {
+    uint64_t h[8];
+    uint64_t t;  /* bytes compressed so far (a sample is far below 2^64) */
+    uint8_t buf[B2_BLOCK];
+    size_t n;    /* bytes in buf */
+} b2;
+
+static const uint64_t B2_IV[8] = {
+    0x6a09e667f3bcc908ULL, 0xbb67ae8584caa73bULL, 0x3c6ef372fe94f82bULL, 0xa54ff53a5f1d36f1ULL,
+    0x510e527fade682d1ULL, 0x9b05688c2b3e6c1fULL, 0x1f83d9abfb41bd6bULL, 0x5be0cd19137e2179ULL,
+};
+
+static const uint8_t B2_SIGMA[12][16] = {
+    {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15},
+    {14, 10, 4, 8, 9, 15, 13, 6, 1, 12, 0, 2, 11, 7, 5, 3},
+    {11, 8, 12, 0, 5, 2, 15, 13, 10, 14, 3, 6, 7, 1, 9, 4},
+    {7, 9, 3, 1, 13, 12, 11, 14, 2, 6, 5, 10, 4, 0, 15, 8},
+    {9, 0, 5, 7, 2, 4, 10, 15, 14, 1, 11, 12, 6, 8, 3, 13},
+    {2, 12, 6, 10, 0, 11, 8, 3, 4, 13, 7, 5, 15, 14, 1, 9},
+    {12, 5, 1, 15, 14, 13, 4, 10, 0, 7, 6, 3, 9, 2, 8, 11},
+    {13, 11, 7, 14, 12, 1, 3, 9, 5, 0, 15, 4, 8, 6, 2, 10},
+    {6, 15, 14, 9, 11, 3, 0, 8, 12, 2, 13, 7, 1, 4, 10, 5},
+    {10, 2, 8, 4, 7, 6, 1, 5, 15, 11, 9, 14, 3, 12, 13, 0},
+    {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15},
+    {14, 10, 4, 8, 9, 15, 13, 6, 1, 12, 0, 2, 11, 7, 5, 3},
+};
+
+static inline uint64_t rotr(uint64_t x, int n) { return (x >> n) | (x << (64 - n)); }
+
+#define B2_G(a, b, c, d, x, y)          \
+    do {                                \
+        v[a] = v[a] + v[b] + (x);       \
+        v[d] = rotr(v[d] ^ v[a], 32);   \
+        v[c] = v[c] + v[d];             \
+        v[b] = rotr(v[b] ^ v[c], 24);   \
+        v[a] = v[a] + v[b] + (y);       \
+        v[d] = rotr(v[d] ^ v[a], 16);   \
+        v[c] = v[c] + v[d];             \
+        v[b] = rotr(v[b] ^ v[c], 63);   \
+    } while (0)
+
+static void b2_compress(b2 *s, int last) {
+    uint64_t v[16], m[16];
+    memcpy(m, s->buf, B2_BLOCK); /* little-endian words, in place */
+    for (int i = 0; i < 8; i++) {
+        v[i] = s->h[i];
+        v[i + 8] = B2_IV[i];
+    }
+    v[12] ^= s->t; /* the high word of the counter stays 0 */
+    if (last) v[14] = ~v[14];
+    for (int r = 0; r < 12; r++) {
+        const uint8_t *g = B2_SIGMA[r];
+        B2_G(0, 4, 8, 12, m[g[0]], m[g[1]]);
+        B2_G(1, 5, 9, 13, m[g[2]], m[g[3]]);
+        B2_G(2, 6, 10, 14, m[g[4]], m[g[5]]);
+        B2_G(3, 7, 11, 15, m[g[6]], m[g[7]]);
+        B2_G(0, 5, 10, 15, m[g[8]], m[g[9]]);
+        B2_G(1, 6, 11, 12, m[g[10]], m[g[11]]);
+        B2_G(2, 7, 8, 13, m[g[12]], m[g[13]]);
+        B2_G(3, 4, 9, 14, m[g[14]], m[g[15]]);
+    }
+    for (int i = 0; i < 8; i++) s->h[i] ^= v[i] ^ v[i + 8];
+}
+
+static void b2_update(b2 *s, const uint8_t *p, size_t len) {
+    while (len > 0) {
+        if (s->n == B2_BLOCK) { /* a full buffer is compressed only once more data comes */
+            s->t += B2_BLOCK;
+            b2_compress(s, 0);
+            s->n = 0;
+        }
+        size_t k = B2_BLOCK - s->n < len ? B2_BLOCK - s->n : len;
+        memcpy(s->buf + s->n, p, k);
+        s->n += k;
+        p += k;
+        len -= k;
+    }
+}
+
+static void b2_init(b2 *s, const uint8_t *key, size_t keylen, size_t outlen) {
+    memcpy(s->h, B2_IV, sizeof s->h);
+    s->h[0] ^= 0x01010000ULL ^ ((uint64_t)keylen << 8) ^ (uint64_t)outlen;
+    s->t = 0;
+    s->n = 0;
+    if (keylen > 0) { /* the key, zero-padded, is the first block */
+        uint8_t block[B2_BLOCK] = {0};
+        memcpy(block, key, keylen);
+        b2_update(s, block, B2_BLOCK);
+    }
+}
+
+static void b2_final(b2 *s, uint8_t *out, size_t outlen) {
+    s->t += s->n;
+    memset(s->buf + s->n, 0, B2_BLOCK - s->n);
+    b2_compress(s, 1);
+    memcpy(out, s->h, outlen); /* little-endian words */
+}
+
+/* the signature of a sample (fleet/runtime/transport.py sign) */
+static void tag_of(const Py_buffer *secret, const Py_buffer *key, const uint8_t *stamp, size_t stamp_len,
+                   const Py_buffer *payload, uint8_t *out) {
+    static const uint8_t zero = 0;
+    b2 s;
+    b2_init(&s, secret->buf, (size_t)secret->len, TAG_BYTES);
+    b2_update(&s, key->buf, (size_t)key->len);
+    b2_update(&s, &zero, 1);
+    b2_update(&s, stamp, stamp_len);
+    b2_update(&s, payload->buf, (size_t)payload->len);
+    b2_final(&s, out, TAG_BYTES);
+}
+
+static int secret_ok(const Py_buffer *secret) {
+    if (secret->len > B2_KEY_MAX) {
+        PyErr_Format(PyExc_ValueError, "a secret of %zd bytes (at most %d)", secret->len, B2_KEY_MAX);
+        return 0;
+    }
+    return 1;
+}
+
+static PyObject *sign(PyObject *self, PyObject *args) {
+    Py_buffer secret, key, payload, stamp;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*:sign", &secret, &key, &payload, &stamp)) return NULL;
+    PyObject *res = NULL;
+    if (secret_ok(&secret)) {
+        uint8_t tag[TAG_BYTES];
+        tag_of(&secret, &key, stamp.buf, (size_t)stamp.len, &payload, tag);
+        res = PyBytes_FromStringAndSize((const char *)tag, TAG_BYTES);
+    }
+    PyBuffer_Release(&secret);
+    PyBuffer_Release(&key);
+    PyBuffer_Release(&stamp);
+    PyBuffer_Release(&payload);
+    return res;
+}
+
+static PyObject *verify(PyObject *self, PyObject *args) {
+    Py_buffer secret, key, payload, att;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*:verify", &secret, &key, &payload, &att)) return NULL;
+    PyObject *res = NULL;
+    if (secret_ok(&secret)) {
+        if (att.len < TAG_BYTES) {
+            res = Py_NewRef(Py_None);
+        } else {
+            size_t stamp_len = (size_t)att.len - TAG_BYTES;
+            const uint8_t *a = att.buf;
+            uint8_t tag[TAG_BYTES], diff = 0;
+            tag_of(&secret, &key, a, stamp_len, &payload, tag);
+            for (int i = 0; i < TAG_BYTES; i++) diff |= tag[i] ^ a[stamp_len + i]; /* constant time */
+            res = diff ? Py_NewRef(Py_None) : PyBytes_FromStringAndSize((const char *)a, (Py_ssize_t)stamp_len);
+        }
+    }
+    PyBuffer_Release(&secret);
+    PyBuffer_Release(&key);
+    PyBuffer_Release(&payload);
+    PyBuffer_Release(&att);
+    return res;
+}
+
+/* ------------------------------------------------------------------ the decoder */
+
+#define MAX_FIELDS 64
+
+typedef struct {
+    PyObject_HEAD
+    PyTypeObject *cls;
+    PyObject *names; /* tuple of str, one per field */
+    char codes[MAX_FIELDS]; /* 'd' f64, 'q' i64, '?' u8 */
+    Py_ssize_t nfields, size;
+    int version, type_id;
+} Decoder;
+
+static int Decoder_init(Decoder *self, PyObject *args, PyObject *kw) {
+    PyObject *cls, *names;
+    const char *codes;
+    Py_ssize_t ncodes;
+    int version, type_id;
+    if (!PyArg_ParseTuple(args, "O!O!s#ii:Decoder", &PyType_Type, &cls, &PyTuple_Type, &names, &codes, &ncodes, &version,
+                          &type_id))
+        return -1;
+    if (ncodes != PyTuple_GET_SIZE(names) || ncodes > MAX_FIELDS) {
+        PyErr_SetString(PyExc_ValueError, "one code per field name, at most 64");
+        return -1;
+    }
+    Py_ssize_t size = 2;
+    for (Py_ssize_t i = 0; i < ncodes; i++) {
+        if (!PyUnicode_Check(PyTuple_GET_ITEM(names, i))) {
+            PyErr_SetString(PyExc_TypeError, "field names are str");
+            return -1;
+        }
+        switch (codes[i]) {
+        case 'd': case 'q': size += 8; break;
+        case '?': size += 1; break;
+        default: PyErr_Format(PyExc_ValueError, "field code %c (expected d, q or ?)", codes[i]); return -1;
+        }
+        self->codes[i] = codes[i];
+    }
+    if (version < 0 || version > 255 || type_id < 0 || type_id > 255) {
+        PyErr_SetString(PyExc_ValueError, "version and type id are bytes");
+        return -1;
+    }
+    Py_XSETREF(self->cls, (PyTypeObject *)Py_NewRef(cls));
+    Py_XSETREF(self->names, Py_NewRef(names));
+    self->nfields = ncodes;
+    self->size = size;
+    self->version = version;
+    self->type_id = type_id;
+    return 0;
+}
+
+static PyObject *Decoder_call(Decoder *self, PyObject *args, PyObject *kw) {
+    PyObject *data;
+    if (!PyArg_ParseTuple(args, "O:Decoder", &data)) return NULL;
+    if (self->cls == NULL) {
+        PyErr_SetString(PyExc_RuntimeError, "Decoder not initialised");
+        return NULL;
+    }
+    if (!PyBytes_Check(data) || PyBytes_GET_SIZE(data) != self->size) Py_RETURN_NONE;
+    const uint8_t *p = (const uint8_t *)PyBytes_AS_STRING(data);
+    if (p[0] != self->version || p[1] != self->type_id) Py_RETURN_NONE;
+    /* every float checked before anything is built */
+    Py_ssize_t off = 2;
+    for (Py_ssize_t i = 0; i < self->nfields; i++) {
+        if (self->codes[i] == 'd') {
+            double x;
+            memcpy(&x, p + off, 8);
+            if (!isfinite(x)) Py_RETURN_NONE;
+        }
+        off += self->codes[i] == '?' ? 1 : 8;
+    }
+    PyObject *empty = PyTuple_New(0);
+    if (empty == NULL) return NULL;
+    PyObject *msg = PyBaseObject_Type.tp_new(self->cls, empty, NULL); /* object.__new__(cls) */
+    Py_DECREF(empty);
+    if (msg == NULL) return NULL;
+    off = 2;
+    for (Py_ssize_t i = 0; i < self->nfields; i++) {
+        PyObject *v;
+        if (self->codes[i] == 'd') {
+            double x;
+            memcpy(&x, p + off, 8);
+            v = PyFloat_FromDouble(x);
+            off += 8;
+        } else if (self->codes[i] == 'q') {
+            int64_t n;
+            memcpy(&n, p + off, 8);
+            v = PyLong_FromLongLong((long long)n);
+            off += 8;
+        } else {
+            v = Py_NewRef(p[off] ? Py_True : Py_False); /* struct's '?': any byte but 0 is True */
+            off += 1;
+        }
+        if (v == NULL || PyObject_GenericSetAttr(msg, PyTuple_GET_ITEM(self->names, i), v) < 0) {
+            Py_XDECREF(v);
+            Py_DECREF(msg);
+            return NULL;
+        }
+        Py_DECREF(v);
+    }
+    return msg;
+}
+
+static int Decoder_traverse(Decoder *self, visitproc visit, void *arg) {
+    Py_VISIT(self->cls);
+    Py_VISIT(self->names);
+    return 0;
+}
+
+static int Decoder_clear(Decoder *self) {
+    Py_CLEAR(self->cls);
+    Py_CLEAR(self->names);
+    return 0;
+}
+
+static void Decoder_dealloc(Decoder *self) {
+    PyObject_GC_UnTrack(self);
+    Decoder_clear(self);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static PyObject *Decoder_get_size(Decoder *self, void *closure) { return PyLong_FromSsize_t(self->size); }
+
+static PyGetSetDef Decoder_getset[] = {
+    {"size", (getter)Decoder_get_size, NULL, "the payload's length in bytes", NULL},
+    {NULL},
+};
+
+static PyTypeObject DecoderType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "fleet.wire._wire.Decoder",
+    .tp_doc = "Decoder(cls, names, codes, version, type_id)(payload): a message of a fixed-length type, or None.",
+    .tp_basicsize = sizeof(Decoder),
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)Decoder_init,
+    .tp_call = (ternaryfunc)Decoder_call,
+    .tp_traverse = (traverseproc)Decoder_traverse,
+    .tp_clear = (inquiry)Decoder_clear,
+    .tp_dealloc = (destructor)Decoder_dealloc,
+    .tp_getset = Decoder_getset,
+};
+
+/* ------------------------------------------------------------------ the module */
+
+static PyMethodDef methods[] = {
+    {"sign", sign, METH_VARARGS, "sign(secret, key, payload, stamp): the sample's 16-byte keyed BLAKE2b signature."},
+    {"verify", verify, METH_VARARGS,
+     "verify(secret, key, payload, att): att without its signature if that is the sample's, else None."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_wire", "The per-sample path of the wire, compiled.", -1, methods};
+
+PyMODINIT_FUNC PyInit__wire(void) {
+    if (PyType_Ready(&DecoderType) < 0) return NULL;
+    PyObject *mod = PyModule_Create(&module);
+    if (mod == NULL) return NULL;
+    if (PyModule_AddObjectRef(mod, "Decoder", (PyObject *)&DecoderType) < 0 ||
+        PyModule_AddIntConstant(mod, "TAG_BYTES", TAG_BYTES) < 0) {
+        Py_DECREF(mod);
+        return NULL;
+    }
+    return mod;
+}

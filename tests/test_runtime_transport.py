@@ -209,3 +209,44 @@ def test_a_close_that_times_out_is_a_log_line_and_errors_inside_still_propagate(
     with tr.closing(s):
         pass
     assert s.closed == 1
+
+
+def test_realtime_nodes_let_the_fabric_drop_only_the_streams_between_nodes(fabric):
+    """Under the realtime clock the message types marked LOSSY (what nodes hear from each
+    other, replaced by the next one) go out with DROP: a receiver that cannot keep up loses
+    them instead of holding up the router for every link. What the launcher collects and the
+    runtime's own messages stay BLOCK, and lockstep (every sample counted) is BLOCK throughout."""
+    from fleet import plugins
+    from fleet.wire.runtime import Done
+
+    plugins.load()
+    lossy = {cls.__name__ for cls in m.registered_types() if getattr(cls, "LOSSY", False)}
+    assert lossy == {"SimState", "TargetState", "PoseFix", "AgentState", "UAVState"}
+    _, router, _ = fabric
+    realtime, lockstep = tr.Bus(router.session, "t1", lossy=True), tr.Bus(router.session, "t1")
+    router.subscribe(keys.ROBOT_SIM)
+    time.sleep(0.1)
+    msgs = [
+        m.SimState(3, 1, 0.05, 1.0, 2.0, 0.5, 1.0, 0.0, 1.1, 2.1),
+        m.TargetState(1, 0.05, 1.0, 2.0, 0.3, 0.4, 0.0),
+        m.Truth(3, 1, 0.05, 1.0, 2.0, 0.5, 1.0, 0.0),
+        Done(5, 1, False, ()),
+    ]
+    drop, block = zenoh.CongestionControl.DROP, zenoh.CongestionControl.BLOCK
+    for msg in msgs:
+        for bus, want in ((realtime, drop if getattr(msg, "LOSSY", False) else block), (lockstep, block)):
+            bus.publish(msg, 1)
+            ((pub, _),) = [v for (topic, _), v in bus._pubs.items() if topic == m.topic_of(msg)]
+            assert pub.congestion_control == want, (type(msg).__name__, bus.lossy)
+    got = _collect(router, 2)  # the state sent DROP arrives all the same on a fabric that keeps up
+    assert [r.msg for r in got] == [msgs[0], msgs[0]]
+
+
+def test_flush_says_whether_the_router_confirmed(fabric):
+    _, router, client = fabric
+    assert client.flush(timeout_s=0.3) is False  # nothing answers the run description here
+    q = router.session.declare_queryable(keys.RUN_INFO, lambda query: query.reply(keys.RUN_INFO, b"{}"))
+    try:
+        assert client.flush(timeout_s=5.0) is True
+    finally:
+        q.undeclare()

@@ -315,7 +315,8 @@ class Host:
         report = self.report()
         self.outbox.send([report], k)
         self.outbox.done_final(k)
-        self.bus.flush()  # through to the router before the session closes
+        if not self.bus.flush():  # through to the router before the session closes
+            log.warning("the router did not confirm this node's last samples within %.0f s: they may be lost", transport.FLUSH_S)
         log.info(
             "%s finished: %d ticks, %.2f s CPU, %d malformed, %d deadline misses",
             self.node.name,
@@ -394,7 +395,9 @@ def host_main(
     with transport.closing(transport.open_session(conf, timeout_s=60.0)) as session:
         stop = _Stop()
         secret = bytes.fromhex(cfg["secret"]) if cfg.get("secret") else None
-        bus = transport.Bus(session, cfg["run"], s.radio.cell_m, transport.run_limits(s), secret)
+        bus = transport.Bus(
+            session, cfg["run"], s.radio.cell_m, transport.run_limits(s), secret, lossy=cfg["clock"] == "realtime"
+        )
         host = Host(
             node, nodes.node_id(kind, index), s, bus, clock=cfg["clock"], stop=stop, parent_pid=parent_pid, restart=restart
         )

@@ -249,12 +249,27 @@ class Bus:
         The run's secret (``run.json``): every sample published is signed with it, and every
         sample received must carry a valid signature (tools' requests excepted: the launcher
         signs what it forwards), so nothing but the run's processes can make a node act.
+    lossy : bool, optional
+        Publish the message types marked ``LOSSY`` (:func:`fleet.wire.messages.register`: the
+        streams between nodes that the next message replaces) with Zenoh's ``DROP``
+        congestion control, everything else with ``BLOCK``. The realtime clock's nodes do:
+        the router forwards a sample with the sender's congestion control, and a ``BLOCK``
+        sample towards a receiver that cannot keep up holds up the router's thread and every
+        link it serves (at 100 robots on 2 cores, runs in which some robots' truth and final
+        reports arrived seconds late, then not at all). Lockstep counts every sample: all ``BLOCK``.
     """
 
     def __init__(
-        self, session: zenoh.Session, run: str, cell_m: float = 0.0, limits: RunLimits | None = None, secret: bytes | None = None
+        self,
+        session: zenoh.Session,
+        run: str,
+        cell_m: float = 0.0,
+        limits: RunLimits | None = None,
+        secret: bytes | None = None,
+        lossy: bool = False,
     ):
         self.session, self.run, self.cell_m, self.limits, self.secret = session, run, cell_m, limits, secret
+        self.lossy = lossy
         self._cell_subs: dict[tuple[str, cells.Cell | None], Any] = {}  # (pattern, cell or None: every cell)
         self.cell_changes = 0  # cell subscribers declared and undeclared after the first
         self._q: queue.SimpleQueue[tuple[int, Any]] = queue.SimpleQueue()
@@ -341,13 +356,15 @@ class Bus:
         """Declare this node alive; the token vanishes with the process (even on SIGKILL)."""
         return self.session.liveliness().declare_token(keys.liveliness_key(self.run, name))
 
-    def _publisher(self, topic: str, cell: cells.Cell | None = None) -> tuple[zenoh.Publisher, bytes]:
-        """The publisher of a topic (and cell), with its key expression encoded (for signing)."""
+    def _publisher(self, topic: str, cell: cells.Cell | None = None, lossy: bool = False) -> tuple[zenoh.Publisher, bytes]:
+        """The publisher of a topic (and cell), with its key expression encoded (for signing);
+        ``lossy``: with ``DROP`` congestion control (see the class), else ``BLOCK`` (a full
+        queue waits instead of dropping; lockstep counts every sample)."""
         got = self._pubs.get((topic, cell))
         if got is None:
             key_expr = keys.data_key(self.run, topic, cell)
-            # BLOCK: a full queue waits instead of dropping; lockstep counts every sample
-            pub = self.session.declare_publisher(key_expr, congestion_control=zenoh.CongestionControl.BLOCK)
+            cc = zenoh.CongestionControl.DROP if lossy else zenoh.CongestionControl.BLOCK
+            pub = self.session.declare_publisher(key_expr, congestion_control=cc)
             if len(self._pubs) >= MAX_PUBLISHERS:  # a robot crossing the arena leaves cells behind
                 _, (old, _) = self._pubs.popitem(last=False)  # the least recently used one
                 old.undeclare()
@@ -372,24 +389,27 @@ class Bus:
         cell = self.cell_of(msg)
         payload = m.encode(msg)
         att = b"" if k is None else stamp(k)
-        pub, key_expr = self._publisher(topic, cell)
+        pub, key_expr = self._publisher(topic, cell, self.lossy and getattr(msg, "LOSSY", False))
         if self.secret is not None:
             att += sign(self.secret, key_expr, payload, att)
         pub.put(payload, attachment=att or None)
         self.published[topic] += 1
         return topic, cell
 
-    def flush(self, timeout_s: float = FLUSH_S) -> None:
+    def flush(self, timeout_s: float = FLUSH_S) -> bool:
         """Wait until what this session has published has reached the router: a query sent
         after it on the same link is routed after it (a link keeps its order), so its answer
         means the samples before it are through. A process that exits right after its last
         samples needs this: closing the session does not wait for its transmission queue, and
-        under load the last samples (a node's final report) were lost. Gives up after ``timeout_s``."""
+        under load the last samples (a node's final report) were lost. Gives up after ``timeout_s``;
+        whether the router answered (if not, the samples may still be lost: the caller says so)."""
+        answered = False
         try:
             for _ in self.session.get(keys.RUN_INFO, timeout=timeout_s):
-                pass
+                answered = True
         except zenoh.ZError:
             pass
+        return answered
 
     def put_raw(self, topic: str, payload: bytes, attachment: bytes | None = None) -> None:
         """Publish arbitrary bytes on a topic (tools and tests; nodes use :meth:`publish`)."""

@@ -29,6 +29,7 @@ class AgentState:
     TYPE: ClassVar[int] = 30
     TOPIC: ClassVar[str] = keys.AGENT_STATE
     PLACE: ClassVar[tuple[str, str]] = ("emu_x", "emu_y")
+    LOSSY: ClassVar[bool] = True
     robot_id: int
     tick: int
     t_s: float

@@ -41,8 +41,12 @@ def register(cls: type) -> type:
 
     The class needs ``TYPE`` (a unique u8) and ``TOPIC`` (a template from :mod:`fleet.wire.keys`;
     a ``{robot_id}`` in it is filled from the message's ``robot_id`` field); a spatial one
-    (``keys.SPATIAL``) also ``PLACE``, the names of its x and y fields. Subsystems
-    register their own messages this way, without editing this module.
+    (``keys.SPATIAL``) also ``PLACE``, the names of its x and y fields. ``LOSSY = True``
+    marks a stream between nodes that the next message replaces (a radio state, a camera fix,
+    the target's state): under the realtime clock the fabric may drop it on its way to a
+    receiver that cannot keep up, rather than hold up everyone's traffic
+    (:class:`fleet.runtime.transport.Bus`). Subsystems register their own messages this way,
+    without editing this module.
     """
     if hasattr(cls, "PLACE") != keys.is_spatial(keys.pattern(cls.TOPIC)):
         raise TypeError(f"{cls.__name__}: a message has a PLACE exactly when its topic is in keys.SPATIAL")
@@ -200,6 +204,7 @@ class SimState:
     TYPE: ClassVar[int] = 1
     TOPIC: ClassVar[str] = keys.SIM
     PLACE: ClassVar[tuple[str, str]] = ("emu_x", "emu_y")  # the fields that give its cell
+    LOSSY: ClassVar[bool] = True
     robot_id: int
     tick: int
     t_s: float
@@ -267,6 +272,7 @@ class Telemetry:
 class TargetState:
     TYPE: ClassVar[int] = 4
     TOPIC: ClassVar[str] = keys.TARGET
+    LOSSY: ClassVar[bool] = True
     tick: int
     t_s: float
     x: float
@@ -362,6 +368,7 @@ class PoseFix:
 
     TYPE: ClassVar[int] = 13
     TOPIC: ClassVar[str] = keys.POSE
+    LOSSY: ClassVar[bool] = True
     robot_id: int
     tick: int
     t_s: float

@@ -27,6 +27,7 @@ class UAVState:
     TYPE: ClassVar[int] = 40
     TOPIC: ClassVar[str] = keys.UAV_STATE
     PLACE: ClassVar[tuple[str, str]] = ("emu_x", "emu_y")
+    LOSSY: ClassVar[bool] = True
     robot_id: int
     tick: int
     t_s: float

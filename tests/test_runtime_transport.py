@@ -242,11 +242,13 @@ def test_realtime_nodes_let_the_fabric_drop_only_the_streams_between_nodes(fabri
     assert [r.msg for r in got] == [msgs[0], msgs[0]]
 
 
-def test_flush_says_whether_the_router_confirmed(fabric):
+def test_flush_says_whether_the_router_finished_the_query_behind_the_samples(fabric):
     _, router, client = fabric
-    assert client.flush(timeout_s=0.3) is False  # nothing answers the run description here
-    q = router.session.declare_queryable(keys.RUN_INFO, lambda query: query.reply(keys.RUN_INFO, b"{}"))
+    assert client.flush(timeout_s=5.0) is True  # no one answers here: the router says so at once
+    held = []  # a queryable that never answers: the query ends at its timeout
+    q = router.session.declare_queryable(keys.RUN_INFO, held.append)
     try:
-        assert client.flush(timeout_s=5.0) is True
+        assert client.flush(timeout_s=0.5) is False
     finally:
+        held.clear()
         q.undeclare()

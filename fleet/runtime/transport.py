@@ -402,14 +402,16 @@ class Bus:
         means the samples before it are through. A process that exits right after its last
         samples needs this: closing the session does not wait for its transmission queue, and
         under load the last samples (a node's final report) were lost. Gives up after ``timeout_s``;
-        whether the router answered (if not, the samples may still be lost: the caller says so)."""
-        answered = False
+        whether the router's answer came (a description, or its refusal where access control
+        keeps nodes from asking: either way the query went through) before that (if not, the
+        samples may still be lost: the caller says so)."""
+        deadline = time.monotonic() + timeout_s
         try:
             for _ in self.session.get(keys.RUN_INFO, timeout=timeout_s):
-                answered = True
+                pass
         except zenoh.ZError:
-            pass
-        return answered
+            return False
+        return time.monotonic() < deadline  # a query the router never finished ends at its timeout
 
     def put_raw(self, topic: str, payload: bytes, attachment: bytes | None = None) -> None:
         """Publish arbitrary bytes on a topic (tools and tests; nodes use :meth:`publish`)."""

@@ -31,15 +31,11 @@ SECRET = bytes(range(32))
 
 
 def python_decode(cls: type, payload: bytes) -> object:
-    """The Python codec alone, its compiled decoder set aside; None where it refuses."""
-    codec = m._CODECS[cls]
-    held, codec.fast = codec.fast, None
+    """The Python codec alone; None where it refuses."""
     try:
-        return codec.decode(payload)
+        return m._CODECS[cls].decode_py(payload)
     except m.DecodeError:
         return None
-    finally:
-        codec.fast = held
 
 
 def one(data: bytes) -> None:

@@ -261,6 +261,10 @@ def test_scale_rows_are_the_median_run_and_ratios_come_from_them():
     assert (med["real_time_factor"], med["robot_cpu_per_sim_s"]) == (0.7, 0.03)  # one measured run, whole
     assert med["real_time_factor_range"] == [0.5, 0.9] and med["robot_cpu_per_sim_s_range"] == [0.02, 0.04]
     assert rt._median_row([run(0.9, 0.02), run(0.5, 0.04)])["real_time_factor"] == 0.5  # the lower middle
+    cut = {**run(0.3, 0.06), "cut_short": True}  # some robots' data lost: its RTF is not the fleet's
+    med = rt._median_row([run(0.9, 0.02), cut, run(0.7, 0.03)])
+    assert med["real_time_factor"] == 0.7 and med["cut_short_runs"] == 1 and med["real_time_factor_range"] == [0.3, 0.9]
+    assert rt._median_row([cut])["real_time_factor"] == 0.3  # none whole: the runs there are
     rows = [rt._median_row([run(0.8, 0.02)]), rt._median_row([run(0.4, 0.05, "python")])]
     (r,) = rt._ratios(rows, [rt.variant("c", "auto"), rt.variant("python", "auto")])
     assert r["rtf_ratio"] == approx(2.0) and r["robot_cpu_ratio"] == approx(2.5)

@@ -49,15 +49,11 @@ def test_every_fixed_length_type_has_its_compiled_decoder_and_no_other_does():
 
 
 def _python_decode(cls, data):
-    """The Python codec alone (its compiled decoder set aside); None where it refuses."""
-    codec = m._CODECS[cls]
-    held, codec.fast = codec.fast, None
+    """The Python codec alone; None where it refuses."""
     try:
-        return codec.decode(data)
+        return m._CODECS[cls].decode_py(data)
     except m.DecodeError:
         return None
-    finally:
-        codec.fast = held
 
 
 # ----------------------------------------------------------------------------- signatures

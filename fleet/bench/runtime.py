@@ -249,7 +249,9 @@ def main(
                         args = [str(scenario_file(tmp, n)), "--duration-s", str(duration_s), "--clock", clock]
                         summ = launch(tmp, args, env={onboard_loop.ENV: o, fast.ENV: w}, record=record)
                         strays += summ["stray_processes"]
-                        runs.setdefault((clock, n, o, w), []).append(row(clock, n, summ, os.getloadavg()[0], o, w))
+                        r = row(clock, n, summ, os.getloadavg()[0], o, w)
+                        r["cut_short"] = summ["duration_s"] < duration_s - 1e-9  # the summary's span, shortened
+                        runs.setdefault((clock, n, o, w), []).append(r)
                         say(f"  {clock} {n} onboard {o} wire {w} (run {rep + 1}/{repeats}): RTF {summ['real_time_factor']:.2f}")
         rows = [_median_row(r) for r in runs.values()]
     command = f"fleet bench scale --sizes {sizes_text(sizes)} --clocks {','.join(clocks)} --duration-s {duration_s:g}"
@@ -281,10 +283,15 @@ def main(
 
 
 def _median_row(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """The run of median real-time factor (the lower middle one of an even count), with the
-    range of the repeats' real-time factors and robot CPU, and every repeat's row."""
-    ranked = sorted(rows, key=lambda r: r["real_time_factor"])
+    """The run of median real-time factor (the lower middle one of an even count) among the
+    repeats that kept all their data (all of them if none did), with the range of the repeats'
+    real-time factors and robot CPU, how many were cut short, and every repeat's row. A run
+    cut short (some robots' reports lost: its summary covers the ticks every robot reported)
+    says nothing about the fleet's speed: its RTF is the shortened span's."""
+    whole = [r for r in rows if not r.get("cut_short")] or rows
+    ranked = sorted(whole, key=lambda r: r["real_time_factor"])
     med = dict(ranked[(len(ranked) - 1) // 2])
+    med["cut_short_runs"] = sum(1 for r in rows if r.get("cut_short"))
     for key in ("real_time_factor", "robot_cpu_per_sim_s"):
         vals = [r[key] for r in rows]
         med[key + "_range"] = [min(vals), max(vals)]
@@ -355,6 +362,7 @@ def render(report: dict[str, Any]) -> str:
     )
     out.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     span = lambda x, k, f: "" if len(x.get("repeats", ())) < 2 else f" ({x[k + '_range'][0]:{f}}-{x[k + '_range'][1]:{f}})"  # noqa: E731
+    cut = lambda x: f", {x['cut_short_runs']} cut short" if x.get("cut_short_runs") else ""  # noqa: E731
     for x in report["rows"]:
         rt = x["clock"] == "realtime"
         miss = f"{x['deadline_misses']} ({100 * x['deadline_miss_rate']:.1f} %)" if rt else "-"
@@ -362,7 +370,7 @@ def render(report: dict[str, Any]) -> str:
         busy = "nan" if x["robot_busy_share"] is None else f"{100 * x['robot_busy_share']:.0f}"
         out.append(
             f"| {x['clock']} | {x['robots']} | {x['onboard']} | {x.get('wire', 'auto')} | {x['processes_total']} "
-            f"| {_f(x['real_time_factor'], '.2f')}{span(x, 'real_time_factor', '.2f')} | {miss} | {late} "
+            f"| {_f(x['real_time_factor'], '.2f')}{span(x, 'real_time_factor', '.2f')}{cut(x)} | {miss} | {late} "
             f"| {_f(x['time_to_first_tick_s'], '.2f')} | {_f(x['robot_cpu_per_sim_s'], '.3f')}{span(x, 'robot_cpu_per_sim_s', '.3f')} "
             f"| {busy} % "
             f"| {_f(x['rss_mb_robot_mean'], '.0f')} | {_f(x['pss_mb_robot_mean'], '.1f')} | {_f(x['launcher_cpu_per_sim_s'], '.2f')} "

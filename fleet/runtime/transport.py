@@ -502,11 +502,7 @@ class Bus:
         got = self._keys.get(key_expr)
         if got is None:
             topic, cell = keys.split_key(self.run, key_expr)  # raises for a foreign or garbled key
-            try:
-                decode = m.decoder(m.type_of(topic))
-            except KeyError:
-                decode = None
-            got = (topic, cell, key_expr.encode(), decode)
+            got = (topic, cell, key_expr.encode(), _decoder_of(topic))
             if len(self._keys) > KEYS_CACHE_MAX:
                 self._keys.clear()
             self._keys[key_expr] = got
@@ -517,10 +513,7 @@ class Bus:
         try:
             if request:
                 topic, cell = keys.topic_from_key(self.run, key_expr)[len(keys.request_topic("")) :], None
-                try:
-                    decode = m.decoder(m.type_of(topic))
-                except KeyError:
-                    decode = None
+                decode = _decoder_of(topic)
             else:
                 topic, cell, key_bytes, decode = self._route(key_expr)
         except KeyError:
@@ -577,6 +570,14 @@ class Bus:
             return None
         self.received[topic] += 1
         return Received(topic, msg, st, cell)
+
+
+def _decoder_of(topic: str) -> Any:
+    """The decoder of the message type a topic carries; ``None`` if the fleet has none for it."""
+    try:
+        return m.decoder(m.type_of(topic))
+    except KeyError:
+        return None
 
 
 class Throttle:

@@ -1,7 +1,7 @@
 """The wire's per-sample path, compiled: :mod:`fleet.wire._wire` (C, ``_wire.c``).
 
 Every sample a process sends is signed, and every sample it receives is checked and decoded;
-with a hundred processes on two cores that Python was a third of a robot's thread. The
+with a hundred processes on two cores that Python was a fifth of a robot's thread. The
 extension does the same work on the same bytes: the keyed BLAKE2b signature of
 :func:`fleet.runtime.transport.sign` and the decoding of every fixed-length message type of
 :mod:`fleet.wire.messages` (those without a variable-length field: what robots exchange and

@@ -156,6 +156,11 @@ class _Codec:
     def decode(self, data: bytes) -> Any:
         if self.fast is not None and (msg := self.fast(data)) is not None:
             return msg
+        return self.decode_py(data)
+
+    def decode_py(self, data: bytes) -> Any:
+        """:meth:`decode` in Python alone: the reference the compiled decoder is held to, and
+        what says why a payload is refused."""
         n = self.head.size
         if len(data) < n:
             raise DecodeError(f"{self.cls.__name__}: {len(data)} bytes, need at least {n}")

@@ -335,10 +335,11 @@ def _part(file: str, fn: str) -> str | None:
         return "decode/encode"
     if f.endswith("fleet/wire/limits.py") and fn == "check":
         return "decode/encode"
-    if f.endswith("fleet/runtime/transport.py") and fn == "sign_py":
+    python_path = (
+        f.endswith("fleet/runtime/transport.py") and fn == "sign_py"
+    ) or fn == "<built-in method _hashlib.compare_digest>"
+    if python_path or fn.endswith(("_wire.sign>", "_wire.verify>")):  # or the compiled one (fleet/wire/_wire.c)
         return "signing"
-    if fn == "<built-in method _hashlib.compare_digest>" or fn.endswith(("_wire.sign>", "_wire.verify>")):
-        return "signing"  # the Python path, or the compiled one (fleet/wire/_wire.c)
     return None
 
 

@@ -356,13 +356,15 @@ class Bus:
         """Declare this node alive; the token vanishes with the process (even on SIGKILL)."""
         return self.session.liveliness().declare_token(keys.liveliness_key(self.run, name))
 
-    def _publisher(self, topic: str, cell: cells.Cell | None = None, lossy: bool = False) -> tuple[zenoh.Publisher, bytes]:
-        """The publisher of a topic (and cell), with its key expression encoded (for signing);
-        ``lossy``: with ``DROP`` congestion control (see the class), else ``BLOCK`` (a full
-        queue waits instead of dropping; lockstep counts every sample)."""
+    def _publisher(self, topic: str, cell: cells.Cell | None = None, cls: type | None = None) -> tuple[zenoh.Publisher, bytes]:
+        """The publisher of a topic (and cell) of message type ``cls``, with its key expression
+        encoded (for signing); ``DROP`` congestion control for a ``LOSSY`` type on a lossy bus
+        (see the class), else ``BLOCK`` (a full queue waits instead of dropping; lockstep counts
+        every sample)."""
         got = self._pubs.get((topic, cell))
         if got is None:
             key_expr = keys.data_key(self.run, topic, cell)
+            lossy = self.lossy and getattr(cls, "LOSSY", False)
             cc = zenoh.CongestionControl.DROP if lossy else zenoh.CongestionControl.BLOCK
             pub = self.session.declare_publisher(key_expr, congestion_control=cc)
             if len(self._pubs) >= MAX_PUBLISHERS:  # a robot crossing the arena leaves cells behind
@@ -389,7 +391,7 @@ class Bus:
         cell = self.cell_of(msg)
         payload = m.encode(msg)
         att = b"" if k is None else stamp(k)
-        pub, key_expr = self._publisher(topic, cell, self.lossy and getattr(msg, "LOSSY", False))
+        pub, key_expr = self._publisher(topic, cell, type(msg))
         if self.secret is not None:
             att += sign(self.secret, key_expr, payload, att)
         pub.put(payload, attachment=att or None)

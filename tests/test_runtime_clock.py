@@ -140,6 +140,31 @@ def test_realtime_clock():
     assert rt.misses == 1 and rt.max_late_s == pytest.approx(0.01)
 
 
+def test_an_overloaded_realtime_run_says_why_and_a_run_that_kept_up_says_nothing():
+    from fleet.runtime.collector import OVERLOAD_LAG_S, OVERLOAD_MISS, overload
+
+    assert overload(OVERLOAD_MISS, OVERLOAD_MISS, OVERLOAD_LAG_S, 0) == []  # at the thresholds: kept up
+    assert overload(0.33, 0.0, 0.4, 0) == ["33% of the vehicles' ticks late"]
+    assert overload(0.0, 0.97, 0.0, 0) == ["97% of a service's ticks late"]
+    assert overload(0.0, 0.0, 12.5, 0) == ["truth up to 12.5 s behind the clock"]
+    assert len(overload(0.5, 0.5, 20.0, 3)) == 4 and overload(0, 0, 0, 3) == ["3 final reports lost"]
+
+
+def test_the_services_every_vehicle_waits_for_run_at_the_launchers_priority():
+    from fleet.runtime.host import NODE_NICE, node_nice
+
+    niceness = {name: node_nice(nodes.kind(name)) for name in ("robot", "agent", "uav", "positioning", "target", "recorder")}
+    assert niceness == {
+        "robot": NODE_NICE,
+        "agent": NODE_NICE,
+        "uav": NODE_NICE,
+        "positioning": 0,
+        "target": 0,
+        "recorder": NODE_NICE,
+    }
+    assert NODE_NICE > 0
+
+
 # ----------------------------------------------------------------------------- a host on a fake bus
 
 

@@ -268,12 +268,26 @@ def test_sigterm_in_realtime_stops_everything(tmp_path):
         assert key in summ
 
 
+def _nice(pid: int) -> int:
+    stat = Path(f"/proc/{pid}/stat").read_text()
+    return int(stat[stat.rindex(")") + 2 :].split()[16])  # proc(5): field 19, nice
+
+
 def test_sigkill_of_the_launcher_takes_the_children_down(tmp_path):
+    """(And, while it runs: the services at the launcher's priority, the robots nicer.)"""
+    from fleet.runtime.host import NODE_NICE
+
     with launched(tmp_path, "--robots", "3", "--duration-s", "60", "--clock", "realtime", "--no-record") as run:
         run.info()
         pids = run.child_pids()
         assert len(pids) == 5
         _wait_tick(run, 0)
+        base = _nice(run.proc.pid)
+        assert {name: _nice(pid) - base for name, pid in pids.items()} == {
+            "positioning": 0,
+            "target": 0,
+            **{f"robot/{i}": NODE_NICE for i in range(3)},
+        }
         run.proc.kill()
         run.proc.wait()
         assert _gone(pids) == []
@@ -375,6 +389,7 @@ def test_an_overloaded_realtime_run_is_summarised_complete(tmp_path):
     """Realtime at 20x the wall clock, more than 2 cores can hold: every tick still runs
     (late ones back to back), and the summary, nodes.json and the recording hold all of them."""
     from fleet.recording import readback
+    from fleet.runtime.collector import overload
 
     with launched(tmp_path, "--robots", "6", "--duration-s", "20", "--clock", "realtime", "--rate", "20") as run:
         assert run.wait(600) == 0, run.err()[-3000:]
@@ -387,6 +402,11 @@ def test_an_overloaded_realtime_run_is_summarised_complete(tmp_path):
     assert all(rep["ticks"] == ticks for name, rep in nodes_json.items() if name.startswith("robot/"))
     rec = readback.read(run.dir / "recording.rrd")
     assert rec.complete and rec.last_tick == ticks
+    # the verdict follows from the summary's own numbers (whether this machine kept up or not)
+    assert summ["reports_missing"] == 0 and summ["truth_lag_max_s"] >= 0.0
+    assert summ["overload"] == "; ".join(
+        overload(summ["vehicle_deadline_miss_rate"], summ["service_deadline_miss_rate"], summ["truth_lag_max_s"], 0)
+    )
 
 
 def test_sigterm_stops_a_realtime_run_far_behind_its_clock(tmp_path):

@@ -70,6 +70,11 @@ FIELDS = (
     "cpu_s_launcher_run",
     "robots_crashed",
     "trajectory_sha256",
+    # realtime: whether the machine kept up (the summary's overload verdict and its numbers)
+    "service_deadline_miss_rate",
+    "truth_lag_max_s",
+    "fix_age_mean_s",
+    "overload",
 )
 
 
@@ -357,20 +362,24 @@ def render(report: dict[str, Any]) -> str:
             f"zenoh {e['zenoh_sha256'][:16]} inproc {e['inproc_sha256'][:16]} -> {'identical' if e['identical'] else 'DIFFERENT'}\n"
         )
     out.append(
-        "| clock | robots | onboard | wire | processes | real-time factor (range) | deadline misses | max lateness ms | launch to first tick s "
+        "| clock | robots | onboard | wire | processes | real-time factor (range) | deadline misses | max lateness ms "
+        "| service ticks late | truth lag s | camera fix age s | launch to first tick s "
         "| robot CPU s/sim s (range) | robot in tick() | robot RSS MB | robot PSS MB | launcher CPU s/sim s | crashed | load avg |"
     )
-    out.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    out.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     span = lambda x, k, f: "" if len(x.get("repeats", ())) < 2 else f" ({x[k + '_range'][0]:{f}}-{x[k + '_range'][1]:{f}})"  # noqa: E731
     cut = lambda x: f", {x['cut_short_runs']} cut short" if x.get("cut_short_runs") else ""  # noqa: E731
     for x in report["rows"]:
         rt = x["clock"] == "realtime"
         miss = f"{x['deadline_misses']} ({100 * x['deadline_miss_rate']:.1f} %)" if rt else "-"
         late = f"{x['max_lateness_ms']:.0f}" if rt else "-"
+        svc = f"{100 * x['service_deadline_miss_rate']:.0f} %" if rt and x.get("service_deadline_miss_rate") is not None else "-"
+        lag = _f(x.get("truth_lag_max_s"), ".2f") if rt else "-"
         busy = "nan" if x["robot_busy_share"] is None else f"{100 * x['robot_busy_share']:.0f}"
         out.append(
             f"| {x['clock']} | {x['robots']} | {x['onboard']} | {x.get('wire', 'auto')} | {x['processes_total']} "
             f"| {_f(x['real_time_factor'], '.2f')}{span(x, 'real_time_factor', '.2f')}{cut(x)} | {miss} | {late} "
+            f"| {svc} | {lag} | {_f(x.get('fix_age_mean_s'), '.2f')} "
             f"| {_f(x['time_to_first_tick_s'], '.2f')} | {_f(x['robot_cpu_per_sim_s'], '.3f')}{span(x, 'robot_cpu_per_sim_s', '.3f')} "
             f"| {busy} % "
             f"| {_f(x['rss_mb_robot_mean'], '.0f')} | {_f(x['pss_mb_robot_mean'], '.1f')} | {_f(x['launcher_cpu_per_sim_s'], '.2f')} "

@@ -39,6 +39,8 @@ COLLECT_MAX_S = 300.0  # ... but no longer than this in all
 POLL_S = 0.05  # the clocks and the end of the run: how long one look at the bus waits
 KILL_SIGNALS = 2  # the signal that kills the children (Signals): their last messages will not come
 MISSING_SHOWN = 5  # the warning about missing final reports names at most this many nodes
+OVERLOAD_MISS = 0.05  # realtime: a run whose vehicles or a service miss more of their deadlines is overloaded
+OVERLOAD_LAG_S = 1.0  # ... or whose vehicles' truth reached the launcher more than this late
 KIB_PER_MB = 1024.0  # ru_maxrss is in KiB (Linux)
 
 
@@ -155,6 +157,11 @@ class Collector:
                 rec, transport="zenoh", clock=self.clock, seed=self.seed, wall_s=wall, extra=self.extra(completed, sup, bus, out)
             )
         print(report.table(summ))
+        if summ.get("overload"):
+            say(
+                f"warning: this machine did not keep up with real time ({summ['overload']}): the run's timing "
+                "is not the scenario's; for exact results run it in lockstep, with fewer robots, or at --rate below 1"
+            )
         report.write_json(summ, self.run_dir / "summary.json")
         self.write_node_reports(sup.children)
         if self.summary_json:
@@ -235,7 +242,44 @@ class Collector:
             extra["remote_robots"] = multihost.id_ranges(self.remote_ids)
         if self.clock == "realtime":
             extra["rate"] = self.rate  # asked for; real_time_factor says what was achieved
+            vehicles = [r for r in robots if r.ticks]
+            services = [
+                r
+                for nid, r in reps.items()
+                if r.ticks and (c := sup.by_nid.get(nid)) is not None and c.in_barrier and not c.vehicle
+            ]
+            extra["vehicle_deadline_miss_rate"] = sum(r.deadline_misses for r in vehicles) / max(
+                sum(r.ticks for r in vehicles), 1
+            )
+            extra["service_deadline_miss_rate"] = max((r.deadline_misses / r.ticks for r in services), default=0.0)
+            extra["truth_lag_max_s"] = out.truth_lag_max_s
+            extra["reports_missing"] = sum(1 for c in self._expected(sup, out) if not c.finished)
+            extra["overload"] = "; ".join(
+                overload(
+                    extra["vehicle_deadline_miss_rate"],
+                    extra["service_deadline_miss_rate"],
+                    out.truth_lag_max_s,
+                    extra["reports_missing"],
+                )
+            )
         return extra
+
+
+def overload(vehicle_miss: float, service_miss: float, truth_lag_s: float, reports_missing: int) -> list[str]:
+    """Why a realtime run did not run as its scenario says (none: it did): its vehicles or a
+    service (positioning, target) missed more than :data:`OVERLOAD_MISS` of their deadlines,
+    the vehicles' truth reached the launcher more than :data:`OVERLOAD_LAG_S` behind the clock
+    (late vehicles, or a backlog in the fabric), or final reports never came."""
+    why = []
+    if vehicle_miss > OVERLOAD_MISS:
+        why.append(f"{vehicle_miss:.0%} of the vehicles' ticks late")
+    if service_miss > OVERLOAD_MISS:
+        why.append(f"{service_miss:.0%} of a service's ticks late")
+    if truth_lag_s > OVERLOAD_LAG_S:
+        why.append(f"truth up to {truth_lag_s:.1f} s behind the clock")
+    if reports_missing:
+        why.append(f"{reports_missing} final reports lost")
+    return why
 
 
 def _causes(drops: tuple[tuple[int, int], ...]) -> dict[str, int]:

@@ -348,6 +348,9 @@ class ClockDriver:
                 self.truth_tick.get(c.index, 0) for c in barrier if c.vehicle and self.faults.robot_down(c.index, k_up) is None
             ]
             sim_s = min(robots, default=0) * self.s.run.tick_s
+            if robots and not final_sent:  # the vehicles' lateness and the fabric's backlog, together
+                lag = (min(k_now, self.s.ticks) - min(robots)) * self.s.run.tick_s
+                out.truth_lag_max_s = max(out.truth_lag_max_s, lag)
             self.progress.update(
                 sim_s,
                 time.time() - epoch,

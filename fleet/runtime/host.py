@@ -73,7 +73,7 @@ log = logging.getLogger("fleet.runtime.host")
 
 PR_SET_NAME = 15  # prctl(2): the thread's name, as top and ps -o comm show it
 TASK_COMM_LEN = 16  # the kernel keeps this many bytes of it, the final NUL included
-NODE_NICE = 5  # node processes run this much nicer than the launcher
+NODE_NICE = 5  # vehicles (and the recorder) run this much nicer than the launcher and the services
 POLL_S = 0.25  # longest blocking wait: stop flag and parent checks run at least this often
 STALL_LOG_S = 10.0  # log what a lockstep tick is still waiting for after this long
 NODE_ZENOH_RUNTIME = (
@@ -350,6 +350,22 @@ class Host:
         )
 
 
+def node_nice(k: nodes.Kind) -> int:
+    """How much nicer than the launcher a node of kind ``k`` runs: 0 for the services every
+    vehicle waits for (a non-vehicle kind in the lockstep barrier: the positioning service,
+    the target), :data:`NODE_NICE` for the rest (vehicles, the recorder).
+
+    The launcher (router, clock, collector) and the services stand for the testbed's shared
+    hardware (radio, cameras and fusion center, target); each vehicle for its own computer.
+    Under CFS a thread's share is its weight over the weights of all runnable threads, so a
+    service at the vehicles' priority gets ~1/N of a core while N vehicles are runnable: at
+    60 robots on 2 cores the positioning service was late on 70 % of its frames (up to 3.7 s)
+    and 53-66 % of the robots' ticks ran on dead reckoning; at the launcher's priority, 3-4 %
+    and 1-8 % (README, Performance). An overloaded run then shows as the vehicles' deadline
+    misses, which the summary counts, instead of stale cameras."""
+    return 0 if k.in_barrier and not k.vehicle else NODE_NICE
+
+
 def host_main(
     run_dir: Path, kind: str, index: int, parent_pid: int, s: Any = None, restart: dict | None = None, gate: Any = None
 ) -> int:
@@ -361,8 +377,8 @@ def host_main(
     ``gate``: the launcher's :class:`fleet.runtime.children.Gate` (a forked node), waited on
     before connecting."""
     die_with_parent(parent_pid)
-    try:  # the launcher (router, clock, collector) is everyone's critical path: it goes first
-        os.nice(NODE_NICE)
+    try:
+        os.nice(node_nice(nodes.kind(kind)))
     except OSError:
         pass
     _set_name(f"fleet:{nodes.node_name(nodes.node_id(kind, index)).replace('/', '')}")

@@ -19,3 +19,4 @@ class Outcome:
     completed: int = 0  # ticks every live node finished
     forwarded: list[tuple[int, Any]] = field(default_factory=list)  # (tick, control message) forwarded from tools
     stalled: bool = False  # ended by an error (a late start, a stalled lockstep tick): exit code 1
+    truth_lag_max_s: float = 0.0  # realtime: the most the slowest running vehicle's newest truth heard trailed the clock

@@ -235,6 +235,8 @@ def test_help(sub, capsys):
         ["claims", "--rows", "nope"],
         ["fanout", "--sizes", "2,x"],
         ["recorder", "--duration-s", "0"],
+        ["scale", "--services-nice", "0,20"],
+        ["scale", "--services-nice", "5,5"],
         ["floor", "--sizes", "0"],
         ["latency", "--pings", "3"],
         ["overhead", "--repeats", "x"],
@@ -269,6 +271,19 @@ def test_scale_rows_are_the_median_run_and_ratios_come_from_them():
     (r,) = rt._ratios(rows, [rt.variant("c", "auto"), rt.variant("python", "auto")])
     assert r["rtf_ratio"] == approx(2.0) and r["robot_cpu_ratio"] == approx(2.5)
     assert rt._ratios(rows, [rt.variant("auto", "auto")]) == []
+    rows = [rt._median_row([{**run(0.9, 0.02), "services_nice": v}]) for v in ("0", "5")]  # one more axis
+    (r,) = rt._ratios(rows, [rt.variant("c", "auto", "0"), rt.variant("c", "auto", "5")])
+    assert r["rtf_ratio"] == approx(1.0) and rt.variant("c", "auto", "5") != rt.variant("c", "auto")
+
+
+def test_an_environment_that_chooses_what_cannot_be_is_a_one_line_error(monkeypatch, capsys):
+    from fleet.runtime.host import SERVICES_NICE_ENV
+
+    for value in ("x", "-1", "20", " 5"):
+        monkeypatch.setenv(SERVICES_NICE_ENV, value)
+        assert main(["bench", "--help"]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"error: {SERVICES_NICE_ENV}=") and err.count("\n") == 1
 
 
 def test_cpu_parts_are_the_steady_windows_differences_per_sim_second():

@@ -43,7 +43,7 @@ from typing import Any
 
 from fleet.bench import say, sizes_text, threads
 from fleet.nodes import onboard as onboard_loop
-from fleet.runtime import RunError
+from fleet.runtime import RunError, host
 from fleet.runtime.children import sigterm_raises
 from fleet.wire import fast
 
@@ -210,15 +210,16 @@ def main(
     onboard: tuple[str, ...] = ("auto",),
     record: bool = False,
     wire: tuple[str, ...] = ("auto",),
+    services_nice: tuple[str, ...] = ("0",),
 ) -> dict[str, Any]:
     """Run every clock at every size with every onboard loop (``FLEET_ONBOARD``: ``auto``,
-    ``c``, ``python``) and every wire path (``FLEET_WIRE``, the same choices), ``repeats``
-    times each, interleaved (after the equivalence check if asked for); the report. A row is
+    ``c``, ``python``), every wire path (``FLEET_WIRE``, the same choices) and every niceness
+    of the services (``FLEET_SERVICES_NICE``), ``repeats`` times each, interleaved (after the equivalence check if asked for); the report. A row is
     the run of median real-time factor among its repeats (a measured run, every number of it),
-    with the repeats' range beside it; with two variants (two onboard loops or two wire
-    paths), ``onboard_ratios`` holds each clock and size's ratios between them. ``record``:
+    with the repeats' range beside it; with two variants (two onboard loops, two wire
+    paths or two niceness values), ``onboard_ratios`` holds each clock and size's ratios between them. ``record``:
     the recorder on (the Rerun recording is written and then deleted)."""
-    variants = [(o, w) for o in onboard for w in wire]
+    variants = [(o, w, v) for o in onboard for w in wire for v in services_nice]
     rows: list[dict[str, Any]] = []
     equivalence = None
     strays = 0
@@ -250,20 +251,22 @@ def main(
         for rep in range(repeats):
             for clock in clocks:
                 for n in sizes:
-                    for o, w in variants:
+                    for o, w, v in variants:
                         args = [str(scenario_file(tmp, n)), "--duration-s", str(duration_s), "--clock", clock]
-                        summ = launch(tmp, args, env={onboard_loop.ENV: o, fast.ENV: w}, record=record)
+                        env = {onboard_loop.ENV: o, fast.ENV: w, host.SERVICES_NICE_ENV: v}
+                        summ = launch(tmp, args, env=env, record=record)
                         strays += summ["stray_processes"]
-                        r = row(clock, n, summ, os.getloadavg()[0], o, w)
+                        r = row(clock, n, summ, os.getloadavg()[0], o, w, v)
                         r["cut_short"] = summ["duration_s"] < duration_s - 1e-9  # the summary's span, shortened
-                        runs.setdefault((clock, n, o, w), []).append(r)
-                        say(f"  {clock} {n} onboard {o} wire {w} (run {rep + 1}/{repeats}): RTF {summ['real_time_factor']:.2f}")
+                        runs.setdefault((clock, n, o, w, v), []).append(r)
+                        say(f"  {clock} {n} {variant(o, w, v)} (run {rep + 1}/{repeats}): RTF {summ['real_time_factor']:.2f}")
         rows = [_median_row(r) for r in runs.values()]
     command = f"fleet bench scale --sizes {sizes_text(sizes)} --clocks {','.join(clocks)} --duration-s {duration_s:g}"
     command += (
         (f" --repeats {repeats}" if repeats > 1 else "")
         + (f" --onboard {','.join(onboard)}" if onboard != ("auto",) else "")
         + (f" --wire {','.join(wire)}" if wire != ("auto",) else "")
+        + (f" --services-nice {','.join(services_nice)}" if services_nice != ("0",) else "")
     )
     command += " --record" if record else ""
     return {
@@ -278,11 +281,12 @@ def main(
             "repeats": repeats,
             "onboard": list(onboard),
             "wire": list(wire),
+            "services_nice": list(services_nice),
             "record": record,
         },
         "equivalence": equivalence,
         "rows": rows,
-        "onboard_ratios": _ratios(rows, [variant(o, w) for o, w in variants]),
+        "onboard_ratios": _ratios(rows, [variant(o, w, v) for o, w, v in variants]),
         "stray_processes": strays,
     }
 
@@ -304,9 +308,9 @@ def _median_row(rows: list[dict[str, Any]]) -> dict[str, Any]:
     return med
 
 
-def variant(onboard: str, wire: str) -> str:
-    """A row's onboard loop and wire path, as the ratios name them."""
-    return f"onboard {onboard}, wire {wire}"
+def variant(onboard: str, wire: str, services_nice: str = "0") -> str:
+    """A row's onboard loop, wire path and services' niceness, as the ratios name them."""
+    return f"onboard {onboard}, wire {wire}" + (f", services nice {services_nice}" if services_nice != "0" else "")
 
 
 def _ratios(rows: list[dict[str, Any]], variants: list[str]) -> list[dict[str, Any]]:
@@ -315,7 +319,7 @@ def _ratios(rows: list[dict[str, Any]], variants: list[str]) -> list[dict[str, A
     if len(variants) != 2:
         return []
     a, b = variants
-    by = {(r["clock"], r["robots"], variant(r["onboard"], r.get("wire", "auto"))): r for r in rows}
+    by = {(r["clock"], r["robots"], variant(r["onboard"], r.get("wire", "auto"), r.get("services_nice", "0"))): r for r in rows}
     out = []
     for clock, n, choice in by:
         if choice == a and (clock, n, b) in by:
@@ -331,7 +335,9 @@ def _ratios(rows: list[dict[str, Any]], variants: list[str]) -> list[dict[str, A
     return out
 
 
-def row(clock: str, n: int, x: dict[str, Any], load_1min: float, onboard: str = "auto", wire: str = "auto") -> dict[str, Any]:
+def row(
+    clock: str, n: int, x: dict[str, Any], load_1min: float, onboard: str = "auto", wire: str = "auto", services_nice: str = "0"
+) -> dict[str, Any]:
     """One table row: the summary's fields and what the table derives from them."""
     sim, wall = x["duration_s"], x["wall_s"]
     return {
@@ -339,6 +345,7 @@ def row(clock: str, n: int, x: dict[str, Any], load_1min: float, onboard: str = 
         "robots": n,
         "onboard": onboard,
         "wire": wire,
+        "services_nice": services_nice,
         **{k: x.get(k) for k in FIELDS},
         "processes_total": x["processes"] + 1,  # the launcher too
         "robot_cpu_per_sim_s": x["cpu_s_robot_mean"] / sim,
@@ -362,11 +369,11 @@ def render(report: dict[str, Any]) -> str:
             f"zenoh {e['zenoh_sha256'][:16]} inproc {e['inproc_sha256'][:16]} -> {'identical' if e['identical'] else 'DIFFERENT'}\n"
         )
     out.append(
-        "| clock | robots | onboard | wire | processes | real-time factor (range) | deadline misses | max lateness ms "
+        "| clock | robots | onboard | wire | services nice | processes | real-time factor (range) | deadline misses | max lateness ms "
         "| service ticks late | truth lag s | camera fix age s | launch to first tick s "
         "| robot CPU s/sim s (range) | robot in tick() | robot RSS MB | robot PSS MB | launcher CPU s/sim s | crashed | load avg |"
     )
-    out.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    out.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     span = lambda x, k, f: "" if len(x.get("repeats", ())) < 2 else f" ({x[k + '_range'][0]:{f}}-{x[k + '_range'][1]:{f}})"  # noqa: E731
     cut = lambda x: f", {x['cut_short_runs']} cut short" if x.get("cut_short_runs") else ""  # noqa: E731
     for x in report["rows"]:
@@ -377,7 +384,7 @@ def render(report: dict[str, Any]) -> str:
         lag = _f(x.get("truth_lag_max_s"), ".2f") if rt else "-"
         busy = "nan" if x["robot_busy_share"] is None else f"{100 * x['robot_busy_share']:.0f}"
         out.append(
-            f"| {x['clock']} | {x['robots']} | {x['onboard']} | {x.get('wire', 'auto')} | {x['processes_total']} "
+            f"| {x['clock']} | {x['robots']} | {x['onboard']} | {x.get('wire', 'auto')} | {x.get('services_nice', '0')} | {x['processes_total']} "
             f"| {_f(x['real_time_factor'], '.2f')}{span(x, 'real_time_factor', '.2f')}{cut(x)} | {miss} | {late} "
             f"| {svc} | {lag} | {_f(x.get('fix_age_mean_s'), '.2f')} "
             f"| {_f(x['time_to_first_tick_s'], '.2f')} | {_f(x['robot_cpu_per_sim_s'], '.3f')}{span(x, 'robot_cpu_per_sim_s', '.3f')} "
@@ -387,7 +394,7 @@ def render(report: dict[str, Any]) -> str:
         )
     if report.get("onboard_ratios"):
         p = report["params"]
-        a, b = [variant(o, w) for o in p["onboard"] for w in p.get("wire", ["auto"])]
+        a, b = [variant(o, w, v) for o in p["onboard"] for w in p.get("wire", ["auto"]) for v in p.get("services_nice", ["0"])]
         out.append(f"\n| clock | robots | RTF {a} / {b} | robot CPU {b} / {a} |\n|---|---|---|---|")
         for r in report["onboard_ratios"]:
             out.append(f"| {r['clock']} | {r['robots']} | {r['rtf_ratio']:.2f} | {r['robot_cpu_ratio']:.2f} |")

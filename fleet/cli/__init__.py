@@ -24,6 +24,7 @@ from fleet import scenario as sc
 from fleet.cli import bench, live, review, run, study, sweep
 from fleet.cli.args import ONE_LINE_ERRORS, Parser, UsageError  # noqa: F401 (UsageError: the CLI's error type)
 from fleet.nodes import onboard
+from fleet.runtime import host
 from fleet.wire import fast
 
 
@@ -62,10 +63,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _check_environment() -> None:
     """Refuse, in one line, an environment variable that chooses what cannot be:
-    ``FLEET_WIRE`` and ``FLEET_ONBOARD`` (an unknown value, or ``c`` without the extension)."""
+    ``FLEET_WIRE`` and ``FLEET_ONBOARD`` (an unknown value, or ``c`` without the extension),
+    ``FLEET_SERVICES_NICE`` (not a niceness)."""
     try:
         fast.check()
         onboard.kernel()
+        host.services_nice()
     except ValueError as exc:
         raise UsageError(str(exc)) from None
 

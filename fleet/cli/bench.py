@@ -99,6 +99,7 @@ def cmd_scale(args: argparse.Namespace) -> int:
         tuple(args.onboard),
         args.record,
         tuple(args.wire),
+        tuple(args.services_nice),
     )
     return _done(report, runtime.render, args)
 
@@ -224,6 +225,13 @@ def register(sub: Any) -> None:
         default=["auto"],
         help="every process's per-sample path (signing, decoding) to run side by side: c, python or auto "
         "(default auto; c,python gives their ratios; with --onboard, every pair: two in all for ratios)",
+    )
+    p.add_argument(
+        "--services-nice",
+        type=choice_list("niceness values", tuple(str(i) for i in range(20))),
+        default=["0"],
+        help="how much nicer than the launcher the positioning service and the target run, side by side "
+        "(default 0; 0,5 gives the ratios of the launcher's priority over the vehicles')",
     )
 
     p = add("floor", floor, cmd_floor)

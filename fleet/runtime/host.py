@@ -73,7 +73,8 @@ log = logging.getLogger("fleet.runtime.host")
 
 PR_SET_NAME = 15  # prctl(2): the thread's name, as top and ps -o comm show it
 TASK_COMM_LEN = 16  # the kernel keeps this many bytes of it, the final NUL included
-NODE_NICE = 5  # vehicles (and the recorder) run this much nicer than the launcher and the services
+NODE_NICE = 5  # vehicles (and the recorder) run this much nicer than the launcher
+SERVICES_NICE_ENV = "FLEET_SERVICES_NICE"  # the services' niceness above the launcher's (default 0; benchmarks)
 POLL_S = 0.25  # longest blocking wait: stop flag and parent checks run at least this often
 STALL_LOG_S = 10.0  # log what a lockstep tick is still waiting for after this long
 NODE_ZENOH_RUNTIME = (
@@ -362,8 +363,17 @@ def node_nice(k: nodes.Kind) -> int:
     60 robots on 2 cores the positioning service was late on 70 % of its frames (up to 3.7 s)
     and 53-66 % of the robots' ticks ran on dead reckoning; at the launcher's priority, 3-4 %
     and 1-8 % (README, Performance). An overloaded run then shows as the vehicles' deadline
-    misses, which the summary counts, instead of stale cameras."""
-    return 0 if k.in_barrier and not k.vehicle else NODE_NICE
+    misses, which the summary counts, instead of stale cameras. ``FLEET_SERVICES_NICE`` sets the
+    services' niceness instead (``fleet bench scale --services-nice 0,5`` compares)."""
+    return services_nice() if k.in_barrier and not k.vehicle else NODE_NICE
+
+
+def services_nice() -> int:
+    """``FLEET_SERVICES_NICE`` (0 to 19; unset or empty: 0); ``ValueError`` with the line to say otherwise."""
+    text = os.environ.get(SERVICES_NICE_ENV) or "0"
+    if not (text.isdigit() and int(text) <= 19):
+        raise ValueError(f"{SERVICES_NICE_ENV}={text!r}: the services' niceness is an integer from 0 to 19")
+    return int(text)
 
 
 def host_main(

@@ -251,7 +251,8 @@ class Collector:
             extra["vehicle_deadline_miss_rate"] = sum(r.deadline_misses for r in vehicles) / max(
                 sum(r.ticks for r in vehicles), 1
             )
-            extra["service_deadline_miss_rate"] = max((r.deadline_misses / r.ticks for r in services), default=0.0)
+            # (nan: no service's report came, e.g. lost with the others: "final reports lost" says so)
+            extra["service_deadline_miss_rate"] = max((r.deadline_misses / r.ticks for r in services), default=math.nan)
             extra["truth_lag_max_s"] = out.truth_lag_max_s
             extra["reports_missing"] = sum(1 for c in self._expected(sup, out) if not c.finished)
             extra["overload"] = "; ".join(

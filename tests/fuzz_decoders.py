@@ -15,7 +15,7 @@ import sys
 
 import atheris
 
-with atheris.instrument_imports():
+with atheris.instrument_imports(include=["fleet", "positioning", "target"]):  # not NumPy, SciPy, Zenoh (90 s)
     from fleet import plugins
     from fleet.runtime import transport
     from fleet.wire import cellid, fast, keys, limits

@@ -366,8 +366,12 @@ class ClockDriver:
         out.completed = min((last_tick.get(c.nid, 0) for c in barrier), default=0)
         if signals.interrupted:
             out.t_end = min(out.t_end, time.monotonic())
+        if any(c.nid not in last_tick for c in barrier):  # final Dones still on their way (or lost):
+            shown = min((self.truth_tick.get(c.index, 0) for c in barrier if c.vehicle), default=0)  # what was heard
+        else:
+            shown = out.completed
         self.progress.update(
-            out.completed * self.s.run.tick_s,
+            shown * self.s.run.tick_s,
             out.t_end - out.t_first,
             sup.live_robots(),
             self.s.run.robots,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import time
 
 import pytest
@@ -252,3 +253,10 @@ def test_flush_says_whether_the_router_finished_the_query_behind_the_samples(fab
     finally:
         held.clear()
         q.undeclare()
+
+
+def test_both_sides_of_a_link_announce_the_long_lease():
+    """A link is closed only after ``LEASE_MS`` of silence, on the router and on the nodes."""
+    assert tr.LEASE_MS >= 30_000
+    for conf in (tr.router_config(["tcp/127.0.0.1:7447"]), tr.client_config(["tcp/127.0.0.1:7447"])):
+        assert json.loads(conf.get_json("transport/link/tx/lease")) == tr.LEASE_MS

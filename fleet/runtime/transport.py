@@ -56,6 +56,12 @@ SUMMARY_EVERY_S = 10.0  # at most one summary line about dropped samples per thi
 FIFO_CAPACITY = 1 << 16  # samples a subscriber holds before Zenoh waits (never, if drained)
 POLL_BUDGET = 1 << 14  # items one poll() returns at most: a flood that outpaces decoding must not keep it from returning
 FLUSH_S = 5.0  # flush(): the longest wait for the router's answer
+# A link silent for this long is closed (Zenoh's default: 10 s). On a machine short of CPU the
+# router's receive task for a busy link can wait longer than 10 s to run: it then closed links
+# whose samples sat unread in the socket (lost) and the client reconnected (measured at 100
+# robots on 2 cores: "RX task failed: expired after 10000 milliseconds", ~20 links a run). A
+# killed process's link still closes at once (the kernel closes its socket).
+LEASE_MS = 60_000
 KEYS_CACHE_MAX = 8192  # data keys whose topic, cell and decoder are kept (a few per robot and cell)
 _STAMP = struct.Struct("<q")
 _PUT = zenoh.SampleKind.PUT
@@ -81,6 +87,7 @@ def _config(mode: str, listen: Iterable[str] = (), connect: Iterable[str] = ()) 
     c.insert_json5("scouting/delay", "0")
     c.insert_json5("listen/endpoints", json.dumps(list(listen)))
     c.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    c.insert_json5("transport/link/tx/lease", str(LEASE_MS))
     return c
 
 

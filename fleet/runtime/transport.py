@@ -55,7 +55,9 @@ FIRST_SHOWN = 3  # dropped samples logged one by one per cause; then in sums
 SUMMARY_EVERY_S = 10.0  # at most one summary line about dropped samples per this interval
 FIFO_CAPACITY = 1 << 16  # samples a subscriber holds before Zenoh waits (never, if drained)
 POLL_BUDGET = 1 << 14  # items one poll() returns at most: a flood that outpaces decoding must not keep it from returning
-FLUSH_S = 5.0  # flush(): the longest wait for the router's answer
+FLUSH_S = 20.0  # flush(): the longest wait for the router's answer (a router short of CPU can be
+# seconds behind on a busy link at the end: with 5 s, 13 nodes of a 100-robot run gave up and
+# their last samples were lost; the launcher waits 15 s or more for missing reports)
 # A link silent for this long is closed (Zenoh's default: 10 s). On a machine short of CPU the
 # router's receive task for a busy link can wait longer than 10 s to run: it then closed links
 # whose samples sat unread in the socket (lost) and the client reconnected (measured at 100

@@ -214,11 +214,12 @@ def main(
 ) -> dict[str, Any]:
     """Run every clock at every size with every onboard loop (``FLEET_ONBOARD``: ``auto``,
     ``c``, ``python``), every wire path (``FLEET_WIRE``, the same choices) and every niceness
-    of the services (``FLEET_SERVICES_NICE``), ``repeats`` times each, interleaved (after the equivalence check if asked for); the report. A row is
-    the run of median real-time factor among its repeats (a measured run, every number of it),
-    with the repeats' range beside it; with two variants (two onboard loops, two wire
-    paths or two niceness values), ``onboard_ratios`` holds each clock and size's ratios between them. ``record``:
-    the recorder on (the Rerun recording is written and then deleted)."""
+    of the services (``FLEET_SERVICES_NICE``), ``repeats`` times each, interleaved (after the
+    equivalence check if asked for); the report. A row is the run of median real-time factor
+    among its repeats (a measured run, every number of it), with the repeats' range beside it;
+    with two variants (two onboard loops, two wire paths or two niceness values),
+    ``onboard_ratios`` holds each clock and size's ratios between them. ``record``: the
+    recorder on (the Rerun recording is written and then deleted)."""
     variants = [(o, w, v) for o in onboard for w in wire for v in services_nice]
     rows: list[dict[str, Any]] = []
     equivalence = None

@@ -360,9 +360,9 @@ def node_nice(k: nodes.Kind) -> int:
     hardware (radio, cameras and fusion center, target); each vehicle for its own computer.
     Under CFS a thread's share is its weight over the weights of all runnable threads, so a
     service at the vehicles' priority gets ~1/N of a core while N vehicles are runnable: at
-    60 robots on 2 cores the positioning service was late on 70 % of its frames (up to 3.7 s)
-    and 53-66 % of the robots' ticks ran on dead reckoning; at the launcher's priority, 3-4 %
-    and 1-8 % (README, Performance). An overloaded run then shows as the vehicles' deadline
+    60 robots on 2 cores the positioning service was late on 61-77 % of its frames (up to
+    3.7-10 s) and 53-67 % of the robots' ticks ran on dead reckoning; at the launcher's
+    priority, 3-7 % and 1-16 % (README, Performance). An overloaded run then shows as the vehicles' deadline
     misses, which the summary counts, instead of stale cameras. ``FLEET_SERVICES_NICE`` sets the
     services' niceness instead (``fleet bench scale --services-nice 0,5`` compares)."""
     return services_nice() if k.in_barrier and not k.vehicle else NODE_NICE

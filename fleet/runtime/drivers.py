@@ -309,6 +309,7 @@ class ClockDriver:
         last_sup = 0.0
         final_sent = False
         deadline = None
+        sim_s = 0.0  # what the slowest running vehicle's truth has reached, as the progress line shows
         while True:
             for item in self.pump(POLL_S):
                 if isinstance(item, Done) and item.final:
@@ -349,8 +350,7 @@ class ClockDriver:
             ]
             sim_s = min(robots, default=0) * self.s.run.tick_s
             if robots and not final_sent:  # the vehicles' lateness and the fabric's backlog, together
-                lag = (min(k_now, self.s.ticks) - min(robots)) * self.s.run.tick_s
-                out.truth_lag_max_s = max(out.truth_lag_max_s, lag)
+                out.truth_lag_max_s = max(out.truth_lag_max_s, min(k_now, self.s.ticks) * self.s.run.tick_s - sim_s)
             self.progress.update(
                 sim_s,
                 time.time() - epoch,
@@ -366,12 +366,9 @@ class ClockDriver:
         out.completed = min((last_tick.get(c.nid, 0) for c in barrier), default=0)
         if signals.interrupted:
             out.t_end = min(out.t_end, time.monotonic())
-        if any(c.nid not in last_tick for c in barrier):  # final Dones still on their way (or lost):
-            shown = min((self.truth_tick.get(c.index, 0) for c in barrier if c.vehicle), default=0)  # what was heard
-        else:
-            shown = out.completed
+        done = all(c.nid in last_tick for c in barrier)  # else final Dones still on their way (or lost)
         self.progress.update(
-            shown * self.s.run.tick_s,
+            out.completed * self.s.run.tick_s if done else sim_s,
             out.t_end - out.t_first,
             sup.live_robots(),
             self.s.run.robots,

@@ -100,6 +100,13 @@ def test_malformed_chunks_are_refused(text):
 
 def test_far_away_positions_clip_to_the_edge_cells():
     assert cells.cell_of(1e12, -1e12, 1.0) == (cells.CELL_LIMIT, -cells.CELL_LIMIT)
+    # a quotient past a float's range (a huge coordinate, a cell under 1 m) is clipped too: the
+    # cell of a received message's place is computed on every sample's path
+    assert cells.cell_of(1e308, -1e308, 0.5) == (cells.CELL_LIMIT, -cells.CELL_LIMIT)
+    assert cells.cell_of(cells.CELL_LIMIT * 0.5 + 0.25, -cells.CELL_LIMIT * 0.5 - 0.25, 0.5) == (
+        cells.CELL_LIMIT,
+        -cells.CELL_LIMIT,
+    )
 
 
 def test_spatial_keys():

@@ -215,6 +215,140 @@ def test_a_decoder_refuses_a_layout_it_cannot_read():
             W.Decoder(*args)
 
 
+# ----------------------------------------------------------------------------- a sample's whole path
+
+
+class _Sample:
+    """What ``Bus._accept`` reads of a ``zenoh.Sample``."""
+
+    def __init__(self, key_expr, payload, att, kind=tr._PUT):
+        self.key_expr, self.kind = key_expr, kind
+        self.payload = _Bytes(payload)
+        self.attachment = None if att is None else _Bytes(att)
+
+
+class _Bytes:
+    def __init__(self, data):
+        self.data = data
+
+    def to_bytes(self):
+        return self.data
+
+
+_FLOATS = st.one_of(
+    st.floats(-100, 100),
+    st.sampled_from([0.0, -0.0, 8.0, -8.0, 7.999999999999999, -1e-300, 1e308, -1e308, 262136.0, -262144.0]),
+)
+_INTS = st.one_of(st.integers(-3, 130), st.sampled_from([600, 601, 602, 1 << 40, -(1 << 63)]))
+_VALUE = {float: _FLOATS, int: _INTS, bool: st.booleans()}
+
+
+@st.composite
+def _samples(draw):
+    """A sample of an every-tick type as a run's process sends it, or one thing about it
+    wrong: the sender or the cell not the key's, a stamp outside the run, missing or the
+    wrong length, a signature that does not match, a robot id or tick outside the run."""
+    cls = draw(st.sampled_from(FIXED))
+    hints = {f.name: f.type for f in dataclasses.fields(cls)}
+    msg = cls(**{n: draw(_VALUE[eval(t) if isinstance(t, str) else t]) for n, t in hints.items()})
+    cell_m = draw(st.sampled_from([8.0, 0.0, 0.5]))
+    secret = draw(st.sampled_from([None, b"k" * 16]))
+    limits = draw(st.sampled_from([None, tr.RunLimits(100, 600, frozenset({0, 1, 2, 1 << 20}))]))
+    bus = tr.Bus(None, "run1", cell_m, limits, secret)
+    topic, cell = m.topic_of(msg), bus.cell_of(msg)
+    wrong = draw(st.sampled_from(["none", "none", "sender", "cell", "stamp", "no stamp", "stamp bytes", "tag", "kind"]))
+    if wrong == "sender" and "robot_id" in hints:
+        topic = m.topic_of(dataclasses.replace(msg, robot_id=msg.robot_id + 1))
+    if wrong == "cell":
+        cell = (0, 0) if cell is None else (cell[0] + 1, cell[1])
+    k = draw(st.one_of(st.integers(-2, 602), st.sampled_from([1 << 40])))
+    stamp = b"" if wrong == "no stamp" else tr.stamp(k)[: 7 if wrong == "stamp bytes" else 8]
+    key_expr = tr.keys.data_key("run1", topic, cell)
+    payload = m.encode(msg)
+    att = stamp if secret is None else stamp + tr.sign_py(secret, key_expr.encode(), payload, stamp)
+    if wrong == "tag" and secret is not None:
+        att = att[:-1] + bytes([att[-1] ^ 1])
+    kind = tr.zenoh.SampleKind.DELETE if wrong == "kind" else tr._PUT
+    return bus, _Sample(key_expr, payload, att or None, kind)
+
+
+@needs_wire
+@settings(max_examples=600, deadline=None)
+@given(_samples())
+def test_a_compiled_route_gives_what_the_python_path_gives_or_leaves_the_sample_to_it(sample):
+    """``Bus._take`` runs a sample through its key's compiled route and, where the route says
+    None, through ``Bus._accept``: so the route must accept only what ``_accept`` accepts,
+    give the same, and count it the same; and it must take every stamped sample that
+    ``_accept`` takes (else it saves nothing)."""
+    bus, smp = sample
+    try:
+        route = bus._route(smp.key_expr)[4]
+    except (KeyError, ValueError):  # a key _accept drops before any route
+        return
+    expected = bus._accept(smp)
+    counted = bus.received.copy()
+    att = smp.attachment.to_bytes() if smp.attachment is not None else b""
+    got = route(smp.payload.to_bytes(), att) if route is not None and smp.kind == tr._PUT else None
+    if got is not None:
+        assert got == expected and type(got) is tr.Received and type(got.msg) is type(expected.msg)
+        assert m.encode(got.msg) == m.encode(expected.msg)
+        counted[got.topic] += 1
+        assert bus.received == counted
+    elif expected is not None and expected.stamp is not None:
+        pytest.fail(f"the route refused what _accept takes: {expected}")
+
+
+@needs_wire
+def test_every_tick_s_traffic_has_a_compiled_route():
+    """Simulator states in their cells, truth, telemetry, camera fixes, the target: every
+    one a robot or the launcher hears each tick goes through one C call."""
+    lim = tr.RunLimits(10, 100, frozenset({0}))
+    bus = tr.Bus(None, "run1", 8.0, lim, b"k" * 16)
+    for msg in (
+        m.SimState(3, 1, 0.05, 1.0, 2.0, 0.1, 0.5, 0.0, 9.0, -1.0),
+        m.Truth(3, 1, 0.05, 1.0, 2.0, 0.1, 0.5, 0.0),
+        m.TargetState(1, 0.05, 0.0, 0.0, 0.0, 0.5, 0.0),
+    ):
+        assert bus._route(tr.keys.data_key("run1", m.topic_of(msg), bus.cell_of(msg)))[4] is not None
+    for cls in (m.Telemetry, m.PoseFix):
+        assert bus._route(tr.keys.data_key("run1", cls.TOPIC.format(robot_id=3)))[4] is not None
+    assert bus._route(tr.keys.data_key("run1", "clock/tick"))[4] is None  # a manifest: the Python path
+
+
+def test_a_topic_names_the_id_its_messages_carry():
+    assert tr._topic_id("robot/{robot_id}/sim", "robot/12/sim") == 12
+    assert tr._topic_id("robot/{robot_id}/sim", "robot/-1/sim") == -1  # the run's limits refuse it
+    assert tr._topic_id("target/state", "target/state") is None
+    for topic in ("robot/012/sim", "robot/-0/sim", "robot/1x/sim", "robot//sim", "robot/1/sim/x", "target/state"):
+        assert tr._topic_id("robot/{robot_id}/sim", topic) is False, topic
+    assert tr._topic_id("target/state", "target/other") is False
+    assert tr._topic_id("a/{robot_id}/{robot_id}", "a/1/1") is False  # not a template this reads
+
+
+@needs_wire
+def test_a_route_takes_only_bytes_and_leaks_nothing():
+    bus = tr.Bus(None, "run1", 8.0, tr.RunLimits(10, 100, frozenset({0})), b"k" * 16)
+    msg = m.SimState(3, 1, 0.05, 1.0, 2.0, 0.1, 0.5, 0.0, 9.0, -1.0)
+    key_expr = tr.keys.data_key("run1", m.topic_of(msg), bus.cell_of(msg))
+    route = bus._route(key_expr)[4]
+    payload, stamp = m.encode(msg), tr.stamp(5)
+    att = stamp + tr.sign_py(b"k" * 16, key_expr.encode(), payload, stamp)
+    assert route(payload, att) == (m.topic_of(msg), msg, 5, (1, -1))
+    assert route(bytearray(payload), att) is None and route(payload, memoryview(att)) is None and route("x", att) is None
+    for _ in range(1000):
+        route(payload, att)
+        route(payload[:-1], att)
+    tracemalloc.start()
+    before = tracemalloc.get_traced_memory()[0]
+    for _ in range(20000):
+        route(payload, att)
+        route(payload, att[:-1])
+    after = tracemalloc.get_traced_memory()[0]
+    tracemalloc.stop()
+    assert after - before < 10_000
+    assert bus.received[m.topic_of(msg)] == 1 + 1000 + 20000
+
+
 # ----------------------------------------------------------------------------- a run either way
 
 

@@ -285,7 +285,7 @@ class Bus:
         self._subs: list[Any] = []
         self._fifos: list[Any] = []  # data subscribers with FIFO channels, drained by poll()
         self._spill: list[Any] = []  # what undeclared cell subscribers held, for the next poll
-        self._keys: dict[str, tuple[str, cells.Cell | None, bytes, Any]] = {}  # key expression -> _route()
+        self._keys: dict[str, tuple[str, cells.Cell | None, bytes, Any, Any]] = {}  # key expression -> _route()
         self._pubs: OrderedDict[tuple[str, cells.Cell | None], tuple[zenoh.Publisher, bytes]] = OrderedDict()  # LRU
         self.malformed = 0
         self.malformed_by_cause: Counter[str] = Counter()  # causes of fleet.wire.limits.CAUSES
@@ -475,6 +475,9 @@ class Bus:
 
     def _take(self, sub: Any, out: list[Any], budget: int | None = None) -> None:
         """Decode what ``sub`` holds into ``out``, until ``out`` holds ``budget`` items."""
+        if _wire is not None:  # each sample through its key's compiled route (_route), in one C loop
+            _wire.drain(sub, out, -1 if budget is None else budget, self._keys, self._accept, _PUT)
+            return
         while (budget is None or len(out) < budget) and (sample := sub.try_recv()) is not None:
             got = self._accept(sample)
             if got is not None:
@@ -506,18 +509,50 @@ class Bus:
         self.malformed_by_cause[cause] += 1
         self._throttle.note(cause, key_expr, detail)
 
-    def _route(self, key_expr: str) -> tuple[str, cells.Cell | None, bytes, Any]:
+    def _route(self, key_expr: str) -> tuple[str, cells.Cell | None, bytes, Any, Any]:
         """What a data key says: its topic and cell (:func:`fleet.wire.keys.split_key`), the
-        key encoded (for the signature) and the decoder of the topic's message type (``None``:
-        the fleet has no type for it); cached, a run has a few keys per robot and cell."""
+        key encoded (for the signature), the decoder of the topic's message type (``None``:
+        the fleet has no type for it) and its compiled route (:meth:`_compiled`); cached, a
+        run has a few keys per robot and cell."""
         got = self._keys.get(key_expr)
         if got is None:
             topic, cell = keys.split_key(self.run, key_expr)  # raises for a foreign or garbled key
-            got = (topic, cell, key_expr.encode(), _decoder_of(topic))
+            key_bytes = key_expr.encode()
+            got = (topic, cell, key_bytes, _decoder_of(topic), self._compiled(topic, cell, key_bytes))
             if len(self._keys) > KEYS_CACHE_MAX:
                 self._keys.clear()
             self._keys[key_expr] = got
         return got
+
+    def _compiled(self, topic: str, cell: cells.Cell | None, key_bytes: bytes) -> Any:
+        """:meth:`_accept` of a data sample on one key in one C call (``fleet.wire._wire.Route``:
+        the signature, the decoding, the sender and the cell against the key, the run's limits,
+        the stamp), for a fixed-length message type whose checks it can make; ``None`` where
+        it cannot (a type with a variable-length field, a key whose samples the checks below
+        would all drop, no extension). It accepts a sample only where :meth:`_accept` would,
+        and gives what it would; for anything else :meth:`_take` runs :meth:`_accept`, which
+        says why (``tests/test_fast_wire.py``)."""
+        if _wire is None:
+            return None
+        try:
+            cls = m.type_of(topic)
+        except KeyError:
+            return None
+        dec = m.compiled_decoder(cls)
+        if dec is None:
+            return None
+        place = getattr(cls, "PLACE", None) if self.cell_m > 0 else None
+        if (place is None) != (cell is None):  # cell_of(msg) would differ from the key's cell
+            return None
+        rid = _topic_id(cls.TOPIC, topic)
+        if rid is False:
+            return None
+        lim = self.limits
+        limits = None if lim is None else (lim.robots, lim.ticks, lim.nodes)
+        try:  # refused for a type whose id, tick or node field is not an integer (a plug-in's)
+            return _wire.Route(dec, Received, topic, cell, self.received, self.secret, key_bytes, self.cell_m, place, rid, limits)
+        except (TypeError, ValueError):
+            return None
 
     def _accept(self, sample: zenoh.Sample, request: bool = False) -> Received | None:
         key_expr = str(sample.key_expr)
@@ -526,7 +561,7 @@ class Bus:
                 topic, cell = keys.topic_from_key(self.run, key_expr)[len(keys.request_topic("")) :], None
                 decode = _decoder_of(topic)
             else:
-                topic, cell, key_bytes, decode = self._route(key_expr)
+                topic, cell, key_bytes, decode, _ = self._route(key_expr)
         except KeyError:
             self.drop("foreign key", key_expr)
             return None
@@ -581,6 +616,22 @@ class Bus:
             return None
         self.received[topic] += 1
         return Received(topic, msg, st, cell)
+
+
+def _topic_id(template: str, topic: str) -> int | None | bool:
+    """The robot id a message of topic ``template`` must carry to be on ``topic``
+    (:func:`fleet.wire.messages.topic_of`): ``None`` if the template names no id and is the
+    topic; ``False`` if this cannot tell (no message of the template has this topic, or the
+    template is not one it reads)."""
+    if "{" not in template:
+        return None if template == topic else False
+    if template.count("{") != 1 or "{robot_id}" not in template:
+        return False
+    head, _, tail = template.partition("{robot_id}")
+    text = topic[len(head) : len(topic) - len(tail)] if topic.startswith(head) and topic.endswith(tail) else ""
+    if not re.fullmatch(r"-?[0-9]+", text) or template.format(robot_id=int(text)) != topic:
+        return False
+    return int(text)
 
 
 def _decoder_of(topic: str) -> Any:

@@ -26,14 +26,15 @@ from fleet.wire.cellid import CELL_LIMIT, NO_CELL, Cell, cell_from_id, cell_id, 
 
 
 def _index(v: float, cell_m: float) -> int:
-    return max(-CELL_LIMIT, min(CELL_LIMIT, math.floor(v / cell_m)))
+    q = v / cell_m  # may be infinite (a huge coordinate over a cell under 1 m): clipped, never floored
+    return CELL_LIMIT if q >= CELL_LIMIT else -CELL_LIMIT if q < -CELL_LIMIT else math.floor(q)
 
 
 def cell_of(x: float, y: float, cell_m: float) -> Cell:
-    """The cell that holds point ``(x, y)``."""
-    i, j = math.floor(x / cell_m), math.floor(y / cell_m)
-    if -CELL_LIMIT <= i <= CELL_LIMIT and -CELL_LIMIT <= j <= CELL_LIMIT:
-        return (i, j)
+    """The cell that holds point ``(x, y)`` (clipped to ``+-CELL_LIMIT`` cells)."""
+    qx, qy = x / cell_m, y / cell_m
+    if -CELL_LIMIT <= qx < CELL_LIMIT and -CELL_LIMIT <= qy < CELL_LIMIT:
+        return (math.floor(qx), math.floor(qy))
     return (_index(x, cell_m), _index(y, cell_m))
 
 

@@ -10,13 +10,23 @@
  *                                         a message of a fixed-length type (no variable-length
  *                                         field), or None if the payload is not exactly one
  *
+ *   Route(decoder, received, topic, cell, counter, secret, key, cell_m, place, rid, limits)(payload, att)
+ *                                         Bus._accept of a data sample on one key: signature,
+ *                                         decoding, sender and cell against the key, the run's
+ *                                         limits, the stamp; None for anything else
+ *   drain(sub, out, budget, routes, slow, put)
+ *                                         Bus._take: a subscriber's samples through their keys'
+ *                                         Routes, or slow(sample) where there is none or it says None
+ *
  * The decoder accepts a payload only if the Python codec (fleet/wire/messages.py) would: the
  * exact length, the version and type bytes, every f64 finite. On None the caller runs the
  * Python codec, which says what is wrong; so no error text lives here, and a payload this
  * rejects and Python accepts (there should be none: tests/test_fast_wire.py) still decodes.
  * It reads nothing beyond the payload's length, which it checks first; it builds the message
  * as the Python codec's fast path does (object.__new__ and the attributes set without the
- * frozen dataclass's __setattr__).
+ * frozen dataclass's __setattr__). A Route, likewise, accepts a sample only where the Python
+ * path would, and gives what it would give; anything else goes to the Python path, which
+ * drops it under its cause (tests/test_fast_wire.py holds the two to each other).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -243,16 +253,10 @@ static int Decoder_init(Decoder *self, PyObject *args, PyObject *kw) {
     return 0;
 }
 
-static PyObject *Decoder_call(Decoder *self, PyObject *args, PyObject *kw) {
-    PyObject *data;
-    if (!PyArg_ParseTuple(args, "O:Decoder", &data)) return NULL;
-    if (self->cls == NULL) {
-        PyErr_SetString(PyExc_RuntimeError, "Decoder not initialised");
-        return NULL;
-    }
-    if (!PyBytes_Check(data) || PyBytes_GET_SIZE(data) != self->size) Py_RETURN_NONE;
-    const uint8_t *p = (const uint8_t *)PyBytes_AS_STRING(data);
-    if (p[0] != self->version || p[1] != self->type_id) Py_RETURN_NONE;
+/* The message in payload p (len bytes), a new reference; Py_None (a new reference) if it is not
+ * exactly one message of the decoder's type; NULL with an exception set on failure. */
+static PyObject *decode_raw(Decoder *self, const uint8_t *p, Py_ssize_t len) {
+    if (len != self->size || p[0] != self->version || p[1] != self->type_id) Py_RETURN_NONE;
     /* every float checked before anything is built */
     Py_ssize_t off = 2;
     for (Py_ssize_t i = 0; i < self->nfields; i++) {
@@ -295,6 +299,34 @@ static PyObject *Decoder_call(Decoder *self, PyObject *args, PyObject *kw) {
     return msg;
 }
 
+static PyObject *Decoder_call(Decoder *self, PyObject *args, PyObject *kw) {
+    PyObject *data;
+    if (!PyArg_ParseTuple(args, "O:Decoder", &data)) return NULL;
+    if (self->cls == NULL) {
+        PyErr_SetString(PyExc_RuntimeError, "Decoder not initialised");
+        return NULL;
+    }
+    if (!PyBytes_Check(data)) Py_RETURN_NONE;
+    return decode_raw(self, (const uint8_t *)PyBytes_AS_STRING(data), PyBytes_GET_SIZE(data));
+}
+
+/* The byte offset in the payload of field `name` (its code must be `code`); -1 if the type has
+ * no such field; -2 with an exception set if it has one of another code. */
+static Py_ssize_t field_offset(Decoder *d, const char *name, char code) {
+    Py_ssize_t off = 2;
+    for (Py_ssize_t i = 0; i < d->nfields; i++) {
+        if (PyUnicode_CompareWithASCIIString(PyTuple_GET_ITEM(d->names, i), name) == 0) {
+            if (d->codes[i] != code) {
+                PyErr_Format(PyExc_ValueError, "field %s is not of code %c", name, code);
+                return -2;
+            }
+            return off;
+        }
+        off += d->codes[i] == '?' ? 1 : 8;
+    }
+    return -1;
+}
+
 static int Decoder_traverse(Decoder *self, visitproc visit, void *arg) {
     Py_VISIT(self->cls);
     Py_VISIT(self->names);
@@ -335,22 +367,330 @@ static PyTypeObject DecoderType = {
     .tp_getset = Decoder_getset,
 };
 
+/* ------------------------------------------------------------------ the receiving path */
+
+#define STAMP_BYTES 8
+#define CELL_LIMIT 32767 /* fleet.wire.cellid.CELL_LIMIT */
+#define TICK_SLACK 1     /* fleet.wire.limits.TICK_SLACK */
+
+static PyObject *s_try_recv, *s_key_expr, *s_kind, *s_payload, *s_attachment, *s_to_bytes, *s_empty, *s_one;
+
+typedef struct {
+    PyObject_HEAD
+    Decoder *decoder;
+    PyTypeObject *received;                     /* a tuple subclass: (topic, msg, stamp, cell) */
+    PyObject *topic, *cell, *counter, *secret, *key, *nodes;
+    double cell_m;
+    Py_ssize_t off_x, off_y, off_rid, off_tick, off_node; /* payload offsets; -1: not checked */
+    int64_t cx, cy, rid, robots, ticks;
+    int check_rid, limits;
+} Route;
+
+static int Route_init(Route *self, PyObject *args, PyObject *kw) {
+    PyObject *decoder, *received, *topic, *cell, *counter, *secret, *key, *place, *rid, *limits;
+    double cell_m;
+    if (!PyArg_ParseTuple(args, "O!O!UOO!OSdOOO:Route", &DecoderType, &decoder, &PyType_Type, &received, &topic, &cell,
+                          &PyDict_Type, &counter, &secret, &key, &cell_m, &place, &rid, &limits))
+        return -1;
+    Decoder *d = (Decoder *)decoder;
+    if (d->cls == NULL || !PyType_IsSubtype((PyTypeObject *)received, &PyTuple_Type)) {
+        PyErr_SetString(PyExc_TypeError, "an initialised Decoder and a tuple subclass");
+        return -1;
+    }
+    if (secret != Py_None && (!PyBytes_Check(secret) || PyBytes_GET_SIZE(secret) > B2_KEY_MAX)) {
+        PyErr_SetString(PyExc_ValueError, "the secret: bytes of at most 64, or None");
+        return -1;
+    }
+    self->off_x = self->off_y = -1;
+    if (cell != Py_None) { /* the key's cell, which the place fields must give */
+        const char *xn, *yn;
+        if (!PyArg_ParseTuple(cell, "LL", &self->cx, &self->cy) || !PyArg_ParseTuple(place, "ss", &xn, &yn)) return -1;
+        if (!(cell_m > 0)) {
+            PyErr_SetString(PyExc_ValueError, "a cell needs cell_m > 0");
+            return -1;
+        }
+        if ((self->off_x = field_offset(d, xn, 'd')) < 0 || (self->off_y = field_offset(d, yn, 'd')) < 0) {
+            if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "no such place field");
+            return -1;
+        }
+    }
+    self->check_rid = rid != Py_None;
+    if (self->check_rid) { /* the robot id the key names, which the message must carry */
+        self->rid = PyLong_AsLongLong(rid);
+        if (self->rid == -1 && PyErr_Occurred()) return -1;
+        if ((self->off_rid = field_offset(d, "robot_id", 'q')) < 0) {
+            if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "no robot_id field");
+            return -1;
+        }
+    } else if ((self->off_rid = field_offset(d, "robot_id", 'q')) == -2) {
+        return -1;
+    }
+    self->limits = limits != Py_None;
+    PyObject *nodes = Py_None;
+    if (self->limits) {
+        if (!PyArg_ParseTuple(limits, "LLO!", &self->robots, &self->ticks, &PyFrozenSet_Type, &nodes)) return -1;
+        if ((self->off_tick = field_offset(d, "tick", 'q')) == -2 || (self->off_node = field_offset(d, "node", 'q')) == -2)
+            return -1;
+    } else {
+        self->off_tick = self->off_node = -1;
+    }
+    self->cell_m = cell_m;
+    Py_XSETREF(self->decoder, (Decoder *)Py_NewRef(decoder));
+    Py_XSETREF(self->received, (PyTypeObject *)Py_NewRef(received));
+    Py_XSETREF(self->topic, Py_NewRef(topic));
+    Py_XSETREF(self->cell, Py_NewRef(cell));
+    Py_XSETREF(self->counter, Py_NewRef(counter));
+    Py_XSETREF(self->secret, Py_NewRef(secret));
+    Py_XSETREF(self->key, Py_NewRef(key));
+    Py_XSETREF(self->nodes, Py_NewRef(nodes));
+    return 0;
+}
+
+static inline int64_t read_i64(const uint8_t *p, Py_ssize_t off) {
+    int64_t n;
+    memcpy(&n, p + off, 8);
+    return n;
+}
+
+/* fleet.sim.cells.cell_of, one coordinate: floor(v / cell_m) clipped to +-CELL_LIMIT (an infinite
+ * quotient too); 0 for a NaN one (the caller then leaves the sample to the Python path) */
+static inline int cell_index(double v, double cell_m, int64_t *out) {
+    double q = floor(v / cell_m);
+    if (q != q) return 0;
+    *out = q > CELL_LIMIT ? CELL_LIMIT : q < -CELL_LIMIT ? -CELL_LIMIT : (int64_t)q;
+    return 1;
+}
+
+/* What fleet.runtime.transport.Bus._accept returns for a data sample on this route's key, a new
+ * reference; Py_None (a new reference) for anything but a sample that passes every check (the
+ * caller then runs the Python path, which says why); NULL with an exception on failure. */
+static PyObject *route_accept(Route *self, PyObject *payload, PyObject *att) {
+    if (self->decoder == NULL) {
+        PyErr_SetString(PyExc_RuntimeError, "Route not initialised");
+        return NULL;
+    }
+    if (!PyBytes_Check(payload) || !PyBytes_Check(att)) Py_RETURN_NONE;
+    const uint8_t *p = (const uint8_t *)PyBytes_AS_STRING(payload), *a = (const uint8_t *)PyBytes_AS_STRING(att);
+    Py_ssize_t plen = PyBytes_GET_SIZE(payload), alen = PyBytes_GET_SIZE(att);
+    if (plen != self->decoder->size) Py_RETURN_NONE;
+    if (self->secret != Py_None) { /* a stamp, then its signature */
+        if (alen != STAMP_BYTES + TAG_BYTES) Py_RETURN_NONE;
+        Py_buffer sec = {.buf = PyBytes_AS_STRING(self->secret), .len = PyBytes_GET_SIZE(self->secret)};
+        Py_buffer key = {.buf = PyBytes_AS_STRING(self->key), .len = PyBytes_GET_SIZE(self->key)};
+        Py_buffer pl = {.buf = (void *)p, .len = plen};
+        uint8_t tag[TAG_BYTES], diff = 0;
+        tag_of(&sec, &key, a, STAMP_BYTES, &pl, tag);
+        for (int i = 0; i < TAG_BYTES; i++) diff |= tag[i] ^ a[STAMP_BYTES + i]; /* constant time */
+        if (diff) Py_RETURN_NONE;
+    } else if (alen != STAMP_BYTES && alen != STAMP_BYTES + TAG_BYTES) { /* a signed one read unchecked */
+        Py_RETURN_NONE;
+    }
+    int64_t stamp = read_i64(a, 0);
+    if (self->check_rid && read_i64(p, self->off_rid) != self->rid) Py_RETURN_NONE;
+    if (self->off_x >= 0) {
+        double x, y;
+        int64_t i, j;
+        memcpy(&x, p + self->off_x, 8);
+        memcpy(&y, p + self->off_y, 8);
+        if (!cell_index(x, self->cell_m, &i) || !cell_index(y, self->cell_m, &j) || i != self->cx || j != self->cy)
+            Py_RETURN_NONE;
+    }
+    if (self->limits) {
+        if (self->off_rid >= 0) {
+            int64_t r = read_i64(p, self->off_rid);
+            if (r < 0 || r >= self->robots) Py_RETURN_NONE;
+        }
+        if (self->off_tick >= 0) {
+            int64_t k = read_i64(p, self->off_tick);
+            if (k < -1 || k > self->ticks + TICK_SLACK) Py_RETURN_NONE;
+        }
+        if (stamp < -1 || stamp > self->ticks + TICK_SLACK) Py_RETURN_NONE;
+        if (self->off_node >= 0) {
+            PyObject *n = PyLong_FromLongLong((long long)read_i64(p, self->off_node));
+            if (n == NULL) return NULL;
+            int in = PySet_Contains(self->nodes, n);
+            Py_DECREF(n);
+            if (in < 0) return NULL;
+            if (!in) Py_RETURN_NONE;
+        }
+    }
+    PyObject *msg = decode_raw(self->decoder, p, plen);
+    if (msg == NULL || msg == Py_None) return msg;
+    PyObject *st = PyLong_FromLongLong((long long)stamp);
+    PyObject *got = st == NULL ? NULL : self->received->tp_alloc(self->received, 4);
+    if (got == NULL) {
+        Py_DECREF(msg);
+        Py_XDECREF(st);
+        return NULL;
+    }
+    PyTuple_SET_ITEM(got, 0, Py_NewRef(self->topic));
+    PyTuple_SET_ITEM(got, 1, msg);
+    PyTuple_SET_ITEM(got, 2, st);
+    PyTuple_SET_ITEM(got, 3, Py_NewRef(self->cell));
+    /* counter[topic] += 1 */
+    PyObject *n = PyDict_GetItemWithError(self->counter, self->topic);
+    PyObject *n1 = n == NULL ? (PyErr_Occurred() ? NULL : PyLong_FromLong(1)) : PyNumber_Add(n, s_one);
+    if (n1 == NULL || PyDict_SetItem(self->counter, self->topic, n1) < 0) {
+        Py_XDECREF(n1);
+        Py_DECREF(got);
+        return NULL;
+    }
+    Py_DECREF(n1);
+    return got;
+}
+
+static PyObject *Route_call(Route *self, PyObject *args, PyObject *kw) {
+    PyObject *payload, *att;
+    if (!PyArg_ParseTuple(args, "OO:Route", &payload, &att)) return NULL;
+    return route_accept(self, payload, att);
+}
+
+static int Route_traverse(Route *self, visitproc visit, void *arg) {
+    Py_VISIT(self->decoder);
+    Py_VISIT(self->received);
+    Py_VISIT(self->topic);
+    Py_VISIT(self->cell);
+    Py_VISIT(self->counter);
+    Py_VISIT(self->secret);
+    Py_VISIT(self->key);
+    Py_VISIT(self->nodes);
+    return 0;
+}
+
+static int Route_clear(Route *self) {
+    Py_CLEAR(self->decoder);
+    Py_CLEAR(self->received);
+    Py_CLEAR(self->topic);
+    Py_CLEAR(self->cell);
+    Py_CLEAR(self->counter);
+    Py_CLEAR(self->secret);
+    Py_CLEAR(self->key);
+    Py_CLEAR(self->nodes);
+    return 0;
+}
+
+static void Route_dealloc(Route *self) {
+    PyObject_GC_UnTrack(self);
+    Route_clear(self);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static PyTypeObject RouteType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "fleet.wire._wire.Route",
+    .tp_doc = "Route(decoder, received, topic, cell, counter, secret, key, cell_m, place, rid, limits)(payload, att):\n"
+              "Bus._accept of a data sample on one key, or None (then the Python path decides).",
+    .tp_basicsize = sizeof(Route),
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)Route_init,
+    .tp_call = (ternaryfunc)Route_call,
+    .tp_traverse = (traverseproc)Route_traverse,
+    .tp_clear = (inquiry)Route_clear,
+    .tp_dealloc = (destructor)Route_dealloc,
+};
+
+
+/* One sample through its key's route: a new reference to what it gives, Py_None if the sample's
+ * key has no compiled route yet (or the route refused it), NULL on failure. */
+static PyObject *accept_one(PyObject *sample, PyObject *routes, PyObject *put) {
+    PyObject *ke = PyObject_GetAttr(sample, s_key_expr);
+    if (ke == NULL) { /* not a zenoh.Sample (a test's stand-in): the Python path's */
+        if (!PyErr_ExceptionMatches(PyExc_AttributeError)) return NULL;
+        PyErr_Clear();
+        Py_RETURN_NONE;
+    }
+    PyObject *ks = PyObject_Str(ke);
+    Py_DECREF(ke);
+    if (ks == NULL) return NULL;
+    PyObject *r = PyDict_GetItemWithError(routes, ks); /* borrowed */
+    Py_DECREF(ks);
+    if (r == NULL) return PyErr_Occurred() ? NULL : Py_NewRef(Py_None);
+    if (!PyTuple_Check(r) || PyTuple_GET_SIZE(r) < 5 || Py_TYPE(PyTuple_GET_ITEM(r, 4)) != &RouteType)
+        Py_RETURN_NONE;
+    Route *route = (Route *)PyTuple_GET_ITEM(r, 4);
+    Py_INCREF(route); /* the dict may change under the calls below */
+    PyObject *got = NULL, *kind = NULL, *pl = NULL, *plb = NULL, *at = NULL, *atb = NULL;
+    if ((kind = PyObject_GetAttr(sample, s_kind)) == NULL) goto done;
+    int eq = PyObject_RichCompareBool(kind, put, Py_EQ);
+    if (eq < 0) goto done;
+    if (!eq) {
+        got = Py_NewRef(Py_None);
+        goto done;
+    }
+    if ((pl = PyObject_GetAttr(sample, s_payload)) == NULL || (plb = PyObject_CallMethodNoArgs(pl, s_to_bytes)) == NULL)
+        goto done;
+    if ((at = PyObject_GetAttr(sample, s_attachment)) == NULL) goto done;
+    atb = at == Py_None ? Py_NewRef(s_empty) : PyObject_CallMethodNoArgs(at, s_to_bytes);
+    if (atb == NULL) goto done;
+    got = route_accept(route, plb, atb);
+done:
+    Py_DECREF(route);
+    Py_XDECREF(kind);
+    Py_XDECREF(pl);
+    Py_XDECREF(plb);
+    Py_XDECREF(at);
+    Py_XDECREF(atb);
+    return got;
+}
+
+/* drain(sub, out, budget, routes, slow, put): Bus._take. Every sample sub.try_recv() gives, until
+ * out holds budget items (budget < 0: no limit), goes through its key's Route in routes (key ->
+ * a tuple whose item 4 is it), or, where there is none or it refuses the sample, slow(sample);
+ * what is not None is appended to out. */
+static PyObject *drain(PyObject *self, PyObject *args) {
+    PyObject *sub, *out, *routes, *slow, *put;
+    Py_ssize_t budget;
+    if (!PyArg_ParseTuple(args, "OO!nO!OO:drain", &sub, &PyList_Type, &out, &budget, &PyDict_Type, &routes, &slow, &put))
+        return NULL;
+    while (budget < 0 || PyList_GET_SIZE(out) < budget) {
+        PyObject *sample = PyObject_CallMethodNoArgs(sub, s_try_recv);
+        if (sample == NULL) return NULL;
+        if (sample == Py_None) {
+            Py_DECREF(sample);
+            break;
+        }
+        PyObject *got = accept_one(sample, routes, put);
+        if (got == Py_None) {
+            Py_DECREF(got);
+            got = PyObject_CallOneArg(slow, sample);
+        }
+        Py_DECREF(sample);
+        if (got == NULL) return NULL;
+        int rc = got == Py_None ? 0 : PyList_Append(out, got);
+        Py_DECREF(got);
+        if (rc < 0) return NULL;
+    }
+    Py_RETURN_NONE;
+}
+
 /* ------------------------------------------------------------------ the module */
 
 static PyMethodDef methods[] = {
     {"sign", sign, METH_VARARGS, "sign(secret, key, payload, stamp): the sample's 16-byte keyed BLAKE2b signature."},
     {"verify", verify, METH_VARARGS,
      "verify(secret, key, payload, att): att without its signature if that is the sample's, else None."},
+    {"drain", drain, METH_VARARGS,
+     "drain(sub, out, budget, routes, slow, put): Bus._take, each sample through its key's Route or slow(sample)."},
     {NULL, NULL, 0, NULL},
 };
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_wire", "The per-sample path of the wire, compiled.", -1, methods};
 
 PyMODINIT_FUNC PyInit__wire(void) {
-    if (PyType_Ready(&DecoderType) < 0) return NULL;
+    if (PyType_Ready(&DecoderType) < 0 || PyType_Ready(&RouteType) < 0) return NULL;
+    if ((s_try_recv = PyUnicode_InternFromString("try_recv")) == NULL ||
+        (s_key_expr = PyUnicode_InternFromString("key_expr")) == NULL ||
+        (s_kind = PyUnicode_InternFromString("kind")) == NULL ||
+        (s_payload = PyUnicode_InternFromString("payload")) == NULL ||
+        (s_attachment = PyUnicode_InternFromString("attachment")) == NULL ||
+        (s_to_bytes = PyUnicode_InternFromString("to_bytes")) == NULL ||
+        (s_empty = PyBytes_FromStringAndSize(NULL, 0)) == NULL || (s_one = PyLong_FromLong(1)) == NULL)
+        return NULL;
     PyObject *mod = PyModule_Create(&module);
     if (mod == NULL) return NULL;
     if (PyModule_AddObjectRef(mod, "Decoder", (PyObject *)&DecoderType) < 0 ||
+        PyModule_AddObjectRef(mod, "Route", (PyObject *)&RouteType) < 0 ||
         PyModule_AddIntConstant(mod, "TAG_BYTES", TAG_BYTES) < 0) {
         Py_DECREF(mod);
         return NULL;

@@ -416,6 +416,12 @@ def decoder(cls: type) -> Any:
     return _CODECS[cls].decode
 
 
+def compiled_decoder(cls: type) -> Any:
+    """The compiled decoder of message type ``cls`` (:mod:`fleet.wire.fast`), or ``None``
+    (a type with a variable-length field, or the extension is not built)."""
+    return _CODECS[cls].fast
+
+
 def decode(data: bytes, expected: type | None = None) -> Message:
     """Decode any message (or only ``expected``); raises :class:`DecodeError`."""
     if len(data) < 2:

@@ -53,6 +53,7 @@ class Inbox:
         self.area_for = area_for if area_for is not None and area_for(0) is not None else None
         self.spatial = [p for p in node.subscriptions if keys.is_spatial(p)] if self.area_for else []
         self.outside_area = 0  # spatial samples from outside the area, discarded
+        self._held: Any = ()  # the cells last subscribed to (None: every cell; (): none yet)
 
     # -------------------------------------------------------------- subscriptions
 
@@ -67,15 +68,20 @@ class Inbox:
         """Declare the node's data subscribers: spatial ones to the cells of tick 0's area."""
         for pat in self.node.subscriptions:
             if pat in self.spatial:
-                self.bus.set_cells(pat, self.area_for(0), counted=False)
+                self._held = self.area_for(0)
+                self.bus.set_cells(pat, self._held, counted=False)
             else:
                 self.bus.subscribe(pat)
 
     def follow(self, k: int) -> None:
-        """After tick ``k``: hold the cells of the areas for ticks ``k`` and ``k + 1``."""
+        """After tick ``k``: hold the cells of the areas for ticks ``k`` and ``k + 1`` (most
+        ticks, the cells held already)."""
         if self.area_for is not None:
             a, b = self.area_for(k), self.area_for(k + 1)
-            cells = None if a is None or b is None else a | b  # None: every cell (a range of many cells)
+            cells = None if a is None or b is None else a if a is b else a | b  # None: every cell
+            if cells == self._held:
+                return
+            self._held = cells
             for pat in self.spatial:
                 self.bus.set_cells(pat, cells)
 

@@ -1,9 +1,10 @@
 """Coverage-guided fuzzing of everything a process does with bytes from the wire (atheris):
 the codec of every registered message type, the run checks of fleet.wire.limits, the cell
-names of keys, the key parser and the tick stamps. Any exception but the ones these
-functions document (DecodeError, ValueError, KeyError) is a crash. The compiled decoders
-and signature check (fleet/wire/_wire.c, where built) run on the same bytes and must agree
-with the Python ones (a disagreement is a crash too).
+names of keys, the key parser, the tick stamps and a data sample's whole accept path. Any
+exception but the ones these functions document (DecodeError, ValueError, KeyError) is a
+crash. The compiled decoders, signature check and accept routes (fleet/wire/_wire.c, where
+built) run on the same bytes and must agree with the Python ones (a disagreement is a crash
+too).
 
 A short run is part of the tests (tests/test_fuzz.py); a long one:
 ``python tests/fuzz_decoders.py -max_total_time=3600``.
@@ -28,6 +29,24 @@ RUN = "ch4-flock-30-0123abcd"
 
 
 SECRET = bytes(range(32))
+BUS = transport.Bus(None, RUN, 8.0, LIM, SECRET)  # receives on no session: _accept and _route only
+ROUTED = [cls for cls in TYPES if m.compiled_decoder(cls) is not None]  # the types a compiled route takes
+
+
+class Sample:
+    """What Bus._accept reads of a zenoh.Sample."""
+
+    def __init__(self, key_expr: str, payload: bytes, att: bytes | None) -> None:
+        self.key_expr, self.kind = key_expr, transport._PUT
+        self.payload, self.attachment = Bytes(payload), None if att is None else Bytes(att)
+
+
+class Bytes:
+    def __init__(self, data: bytes) -> None:
+        self.data = data
+
+    def to_bytes(self) -> bytes:
+        return self.data
 
 
 def python_decode(cls: type, payload: bytes) -> object:
@@ -40,7 +59,7 @@ def python_decode(cls: type, payload: bytes) -> object:
 
 def one(data: bytes) -> None:
     fdp = atheris.FuzzedDataProvider(data)
-    what = fdp.ConsumeIntInRange(0, 4)
+    what = fdp.ConsumeIntInRange(0, 5)
     if what == 0:  # a payload for a type the topic names, or whatever its header says
         expected = TYPES[fdp.ConsumeIntInRange(0, len(TYPES) - 1)] if fdp.ConsumeBool() else None
         payload = fdp.ConsumeBytes(fdp.remaining_bytes())
@@ -68,6 +87,40 @@ def one(data: bytes) -> None:
             SECRET, key, payload, att
         ):
             raise AssertionError(f"compiled and Python signature checks disagree on {att!r}")
+    elif what == 5:  # a data sample of the run, right or wrong: its compiled route agrees with _accept
+        cls = ROUTED[fdp.ConsumeIntInRange(0, len(ROUTED) - 1)]
+        codec = m._CODECS[cls]
+        vals = [
+            fdp.ConsumeIntInRange(-2, 1300)
+            if c == "q"
+            else fdp.ConsumeBool()
+            if c == "?"
+            else fdp.ConsumeFloatInRange(-50.0, 50.0)
+            if fdp.ConsumeBool()
+            else fdp.ConsumeRegularFloat()
+            for c in codec.head.format[3:]
+        ]
+        msg = codec._make(tuple(vals))
+        topic, cell = m.topic_of(msg), BUS.cell_of(msg)
+        if "{" in cls.TOPIC and fdp.ConsumeBool():  # another sender's key
+            topic = cls.TOPIC.format(robot_id=fdp.ConsumeIntInRange(-2, 40))
+        if cell is not None and fdp.ConsumeBool():  # another cell's key
+            cell = (cell[0] + fdp.ConsumeIntInRange(-1, 1), cell[1] + fdp.ConsumeIntInRange(-1, 1))
+        key_expr = keys.data_key(RUN, topic, cell)
+        try:
+            route = BUS._route(key_expr)[4]
+        except (KeyError, ValueError):
+            return
+        payload = m.encode(msg)
+        if fdp.ConsumeBool():  # a byte changed
+            i = fdp.ConsumeIntInRange(0, len(payload) - 1)
+            payload = payload[:i] + bytes([fdp.ConsumeIntInRange(0, 255)]) + payload[i + 1 :]
+        stamp = transport.stamp(fdp.ConsumeIntInRange(-3, 1300)) if fdp.ConsumeBool() else fdp.ConsumeBytes(10)
+        att = stamp + transport.sign_py(SECRET, key_expr.encode(), payload, stamp) if fdp.ConsumeBool() else fdp.ConsumeBytes(30)
+        expected = BUS._accept(Sample(key_expr, payload, att))
+        got = route(payload, att) if route is not None else None
+        if got is not None and (got != expected or m.encode(got.msg) != m.encode(expected.msg)):
+            raise AssertionError(f"a compiled route and _accept disagree on {key_expr} {payload!r} {att!r}")
     elif what == 1:  # a key expression
         try:
             keys.split_key(RUN, fdp.ConsumeUnicodeNoSurrogates(200))

@@ -193,6 +193,18 @@ def test_three_uavs_reach_their_phase_differences_over_the_radio():
     assert deaf["uav_phase_error_final_deg"] > 10.0
 
 
+def test_a_uav_summary_leaves_out_what_does_not_apply_to_uavs():
+    """No virtual simulator, no velocity matching, no flocking lattice: those metrics are NaN
+    (null in the JSON), not 0 or a number that reads as a result; the ones that do apply
+    (separations, radio, connectivity) are there."""
+    _, out = _run("ch2-cooperative-3", 20.0)
+    for key in ua.NOT_APPLICABLE:
+        assert math.isnan(out[key]), key
+    assert out["min_robot_distance_m"] > 0 and out["radio_delivered"] > 0 and out["final_components"] == 1
+    _, robots = _run("ch4-flock-30", 12.0, over=(("run", (("robots", 5),)),))
+    assert all(math.isfinite(robots[key]) for key in ua.NOT_APPLICABLE)  # the unicycles keep them
+
+
 def test_latency_grows_the_phase_error_unless_phases_are_carried_forward():
     """Beyond the thesis: 50 % loss and 1 s latency cost little when a neighbour's phase is carried
     forward at its reported rate; taken as it arrives, the stale phase leaves a standing error."""

@@ -160,6 +160,22 @@ def theorem1_bound(rec: Record, t_s: np.ndarray) -> np.ndarray:
 # ----------------------------------------------------------------------------- metrics
 
 
+# the Chapter 4 flocking metrics that say nothing of UAVs orbiting a target: a UAV has no virtual
+# simulator to track (its guidance law drives it), it circles the target instead of matching
+# its velocity, and the flocking lattice's deviation energy is not its formation (the phase
+# errors are); NaN (null in JSON): does not apply, rather than a number that reads as a result
+NOT_APPLICABLE = (
+    "min_simulator_distance_m",
+    "max_tracking_error_m",
+    "rms_tracking_error_m",
+    "final_speed_mismatch_mps",
+    "final_heading_mismatch_rad",
+    "final_velocity_mismatch_mps",
+    "final_deviation_energy",
+    "mean_deviation_energy",
+)
+
+
 def uav_metrics(rec: Record) -> dict[str, float | int]:
     s = rec.s
     if s.run.vehicle != KIND:
@@ -171,7 +187,8 @@ def uav_metrics(rec: Record) -> dict[str, float | int]:
     kf = max(1, len(err) - int(round(final_window_s(rec) / tick)))
     with np.errstate(invalid="ignore"):
         ok = np.all(np.nan_to_num(err, nan=np.inf) <= SETTLED_FRACTION * rho_d, axis=1)
-    out: dict[str, float | int] = {
+    out: dict[str, float | int] = dict.fromkeys(NOT_APPLICABLE, math.nan)
+    out |= {
         "uav_final_window_s": (len(err) - kf) * tick,
         "uav_range_error_final_m": float(np.nanmax(np.nanmean(err[kf:], axis=0))),
         "uav_range_error_final_max_m": float(np.nanmax(err[kf:])),

@@ -187,6 +187,7 @@ def test_quick_runs_every_benchmark_and_its_ratios_come_from_its_numbers(quick):
         "decode/encode",
         "signing",
         "zenoh calls",
+        "compiled receiving",
         "runtime rest",
         "zenoh threads",
     }

@@ -17,8 +17,10 @@ Beside it, in the same run of the command: the emulator's real robot processes a
 ``N`` in real time (``fleet bench scale``'s scenario), their CPU split per thread from
 ``/proc`` (the Python thread, Zenoh's threads), and a cProfile of a few robot processes of
 a second run (``FLEET_PROFILE``, thread CPU time), whose shares split the Python thread into
-parts: control (``RobotNode.tick``), decode/encode (the codec and the run checks), signing
-(keyed BLAKE2b), calls into Zenoh, and the rest of the runtime (the host's loop, inbox, outbox, bus).
+parts: control (``RobotNode.tick``), decode/encode (the codec and the run checks, in Python),
+signing (keyed BLAKE2b), calls into Zenoh, compiled receiving (``fleet.wire._wire.drain``:
+reading samples out of Zenoh, checking and decoding them in one C call), and the rest of the
+runtime (the host's loop, inbox, outbox, bus).
 Numbers are CPU seconds per robot per simulated second (1.0 = one core busy), medians over
 ``repeats`` with min and max.
 """
@@ -48,10 +50,22 @@ READY_TIMEOUT_S = 120.0
 START_DELAY_S = 1.0  # the epoch is this far after the last floor process is ready
 TAG_BYTES = 16
 STAMP_BYTES = 8
-PARTS = ("control", "decode/encode", "signing", "zenoh calls", "runtime rest")
+PARTS = ("control", "decode/encode", "signing", "zenoh calls", "compiled receiving", "runtime rest")
 
 
 # ----------------------------------------------------------------------------- one floor run
+
+
+def _congestion(topic: str) -> Any:
+    """Zenoh's congestion control for ``topic`` as a realtime node publishes it
+    (:class:`fleet.runtime.transport.Bus` with ``lossy``): ``DROP`` for a ``LOSSY`` message
+    type, ``BLOCK`` for the rest."""
+    import zenoh
+
+    from fleet.wire import messages as m
+
+    lossy = getattr(m.type_of(topic), "LOSSY", False)
+    return zenoh.CongestionControl.DROP if lossy else zenoh.CongestionControl.BLOCK
 
 
 def _cpu_s() -> float:
@@ -105,8 +119,8 @@ def _floor_robot(
         clock = fifo(keys.key(run, keys.CLOCK_TICK))
         token = z.liveliness().declare_token(keys.liveliness_key(run, f"robot/{i}"))
 
-        def pub(topic: str, c: Any = None) -> Any:
-            return z.declare_publisher(keys.data_key(run, topic, c), congestion_control=zenoh.CongestionControl.BLOCK)
+        def pub(topic: str, c: Any = None) -> Any:  # with the congestion control a realtime node gives it
+            return z.declare_publisher(keys.data_key(run, topic, c), congestion_control=_congestion(topic))
 
         p_sim = pub(keys.sim(i), cell)
         p_truth = pub(keys.TRUTH.format(robot_id=i))
@@ -177,8 +191,6 @@ def run_floor(n: int, duration_s: float, tmp: Path) -> dict[str, Any]:
                 finally:
                     os._exit(code)
             pids.append(pid)
-        import zenoh
-
         from fleet.wire import keys
 
         with transport.closing(transport.open_session(transport.router_config([endpoint]))) as z:
@@ -193,10 +205,10 @@ def run_floor(n: int, duration_s: float, tmp: Path) -> dict[str, Any]:
                 time.sleep(0.05)
             c0 = _cpu_s()
             att = bytes(STAMP_BYTES + TAG_BYTES)
-            p_target = z.declare_publisher(keys.key(run, keys.TARGET), congestion_control=zenoh.CongestionControl.BLOCK)
+            p_target = z.declare_publisher(keys.key(run, keys.TARGET), congestion_control=_congestion(keys.TARGET))
             p_poses = [
-                z.declare_publisher(keys.key(run, keys.POSE.format(robot_id=i)), congestion_control=zenoh.CongestionControl.BLOCK)
-                for i in range(n)
+                z.declare_publisher(keys.key(run, t), congestion_control=_congestion(t))
+                for t in (keys.POSE.format(robot_id=i) for i in range(n))
             ]
             every = max(1, round(1.0 / (s.positioning.rate_hz * s.run.tick_s)))
             for k in range(ticks):
@@ -360,6 +372,8 @@ def shares(profiles: list[Path]) -> dict[str, float]:
                 got[part] += ct
             elif _zenoh_call(file, fn):
                 got["zenoh calls"] += tt
+            elif fn.endswith("_wire.drain>"):  # reading, checking and decoding samples in one C call:
+                got["compiled receiving"] += tt  # its own time (a sample it leaves to Python is timed there)
         got["runtime rest"] = max(0.0, total - sum(got.values()))
         for p in PARTS:
             out[p] += got[p] / total / len(profiles) if total else 0.0

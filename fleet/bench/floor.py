@@ -57,15 +57,11 @@ PARTS = ("control", "decode/encode", "signing", "zenoh calls", "compiled receivi
 
 
 def _congestion(topic: str) -> Any:
-    """Zenoh's congestion control for ``topic`` as a realtime node publishes it
-    (:class:`fleet.runtime.transport.Bus` with ``lossy``): ``DROP`` for a ``LOSSY`` message
-    type, ``BLOCK`` for the rest."""
-    import zenoh
-
+    """Zenoh's congestion control for ``topic`` as a realtime node publishes it."""
+    from fleet.runtime import transport
     from fleet.wire import messages as m
 
-    lossy = getattr(m.type_of(topic), "LOSSY", False)
-    return zenoh.CongestionControl.DROP if lossy else zenoh.CongestionControl.BLOCK
+    return transport.congestion_control(m.type_of(topic), lossy=True)
 
 
 def _cpu_s() -> float:

@@ -373,9 +373,7 @@ class Bus:
         got = self._pubs.get((topic, cell))
         if got is None:
             key_expr = keys.data_key(self.run, topic, cell)
-            lossy = self.lossy and getattr(cls, "LOSSY", False)
-            cc = zenoh.CongestionControl.DROP if lossy else zenoh.CongestionControl.BLOCK
-            pub = self.session.declare_publisher(key_expr, congestion_control=cc)
+            pub = self.session.declare_publisher(key_expr, congestion_control=congestion_control(cls, self.lossy))
             if len(self._pubs) >= MAX_PUBLISHERS:  # a robot crossing the arena leaves cells behind
                 _, (old, _) = self._pubs.popitem(last=False)  # the least recently used one
                 old.undeclare()
@@ -616,6 +614,12 @@ class Bus:
             return None
         self.received[topic] += 1
         return Received(topic, msg, st, cell)
+
+
+def congestion_control(cls: type | None, lossy: bool) -> zenoh.CongestionControl:
+    """How a message of type ``cls`` is published: ``DROP`` for a ``LOSSY`` type on a lossy bus
+    (the realtime clock's, :class:`Bus`), else ``BLOCK``."""
+    return zenoh.CongestionControl.DROP if lossy and getattr(cls, "LOSSY", False) else zenoh.CongestionControl.BLOCK
 
 
 def _topic_id(template: str, topic: str) -> int | None | bool:

@@ -22,6 +22,8 @@ with atheris.instrument_imports(include=["fleet", "positioning", "target"]):  # 
     from fleet.wire import cellid, fast, keys, limits
     from fleet.wire import messages as m
 
+from procs import Sample  # noqa: E402 (after the instrumented imports: the fuzzer's targets are those)
+
 plugins.load()
 TYPES = m.registered_types()
 LIM = limits.RunLimits(robots=30, ticks=1200, nodes=frozenset({-1, 0, 1, *range(2, 32)}))
@@ -31,22 +33,6 @@ RUN = "ch4-flock-30-0123abcd"
 SECRET = bytes(range(32))
 BUS = transport.Bus(None, RUN, 8.0, LIM, SECRET)  # receives on no session: _accept and _route only
 ROUTED = [cls for cls in TYPES if m.compiled_decoder(cls) is not None]  # the types a compiled route takes
-
-
-class Sample:
-    """What Bus._accept reads of a zenoh.Sample."""
-
-    def __init__(self, key_expr: str, payload: bytes, att: bytes | None) -> None:
-        self.key_expr, self.kind = key_expr, transport._PUT
-        self.payload, self.attachment = Bytes(payload), None if att is None else Bytes(att)
-
-
-class Bytes:
-    def __init__(self, data: bytes) -> None:
-        self.data = data
-
-    def to_bytes(self) -> bytes:
-        return self.data
 
 
 def python_decode(cls: type, payload: bytes) -> object:

@@ -79,3 +79,20 @@ class LauncherProcess:
 
     def out(self) -> str:
         return self.out_path.read_text()
+
+
+class Sample:
+    """What ``Bus._accept`` reads of a ``zenoh.Sample``: its key, kind, payload and attachment."""
+
+    def __init__(self, key_expr: str, payload: bytes, att: bytes | None, kind: Any = tr._PUT) -> None:
+        self.key_expr, self.kind = key_expr, kind
+        self.payload = _Bytes(payload)
+        self.attachment = None if att is None else _Bytes(att)
+
+
+class _Bytes:
+    def __init__(self, data: bytes) -> None:
+        self.data = data
+
+    def to_bytes(self) -> bytes:
+        return self.data

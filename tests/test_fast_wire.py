@@ -15,6 +15,7 @@ import tracemalloc
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from procs import Sample
 
 from fleet import plugins
 from fleet.runtime import transport as tr
@@ -218,23 +219,6 @@ def test_a_decoder_refuses_a_layout_it_cannot_read():
 # ----------------------------------------------------------------------------- a sample's whole path
 
 
-class _Sample:
-    """What ``Bus._accept`` reads of a ``zenoh.Sample``."""
-
-    def __init__(self, key_expr, payload, att, kind=tr._PUT):
-        self.key_expr, self.kind = key_expr, kind
-        self.payload = _Bytes(payload)
-        self.attachment = None if att is None else _Bytes(att)
-
-
-class _Bytes:
-    def __init__(self, data):
-        self.data = data
-
-    def to_bytes(self):
-        return self.data
-
-
 _FLOATS = st.one_of(
     st.floats(-100, 100),
     st.sampled_from([0.0, -0.0, 8.0, -8.0, 7.999999999999999, -1e-300, 1e308, -1e308, 262136.0, -262144.0]),
@@ -269,7 +253,7 @@ def _samples(draw):
     if wrong == "tag" and secret is not None:
         att = att[:-1] + bytes([att[-1] ^ 1])
     kind = tr.zenoh.SampleKind.DELETE if wrong == "kind" else tr._PUT
-    return bus, _Sample(key_expr, payload, att or None, kind)
+    return bus, Sample(key_expr, payload, att or None, kind)
 
 
 @needs_wire

@@ -333,6 +333,34 @@ def test_a_route_takes_only_bytes_and_leaks_nothing():
     assert bus.received[m.topic_of(msg)] == 1 + 1000 + 20000
 
 
+@settings(max_examples=60, deadline=None)
+@given(st.lists(_samples(), min_size=1, max_size=12))
+def test_a_direct_bus_takes_from_its_queue_what_a_fifo_bus_takes_from_its_channels(samples):
+    """The same samples, in a vehicle's data queue or in a FIFO channel: the same received
+    items in the same order, the same counts, the same drops (compiled wire or not)."""
+
+    class Fifo:  # a FIFO channel's try_recv
+        def __init__(self, items):
+            self.items = list(items)
+
+        def try_recv(self):
+            return self.items.pop(0) if self.items else None
+
+    proto = samples[0][0]
+    smps = [smp for _, smp in samples]
+    make = lambda direct: tr.Bus(None, "run1", proto.cell_m, proto.limits, proto.secret, direct=direct)  # noqa: E731
+    fifo, direct = make(False), make(True)
+    fifo._fifos.append(Fifo(smps))
+    for smp in smps:
+        direct._data.put(smp)
+    assert direct.poll(0.0) == fifo.poll(0.0)
+    assert direct.received == fifo.received and direct.malformed_by_cause == fifo.malformed_by_cause
+    one: list = []  # the one sample a wait for data wakes with, taken alone
+    direct._take_one(smps[0], one)
+    ref = fifo._accept(smps[0])
+    assert one == ([] if ref is None else [ref])
+
+
 # ----------------------------------------------------------------------------- a run either way
 
 

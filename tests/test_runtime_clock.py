@@ -177,7 +177,7 @@ class FakeBus:
         self.received: dict[str, int] = {}
         self.cell_changes = 0
 
-    def poll(self, timeout_s, wake_only=False):
+    def poll(self, timeout_s, wake_only=False, data_wakes=False):
         out, self.inbox = self.inbox, []
         return out
 
@@ -277,7 +277,8 @@ def test_host_runs_ticks_and_reports_counts():
     tick1 = Received(keys.CLOCK_TICK, rm.Tick(1, False, 0.0, 1.0, ((m.SimState.TYPE, 0, -1, 1),)), None)
     later = [[tick1], [Received("robot/0/sim", _sim(0, 0), 0)]]  # tick 1 waits for the sim
 
-    def poll(timeout_s, wake_only=False):  # the coordinator: tick k + 1 only after done(k), as the clock sends them
+    # the coordinator: tick k + 1 only after done(k), as the clock sends them
+    def poll(timeout_s, wake_only=False, data_wakes=False):
         out, bus.inbox = bus.inbox, []
         done = {x.tick for x, _ in bus.sent if isinstance(x, rm.Done)}
         if not out and 1 in done:
@@ -314,7 +315,7 @@ def test_a_member_that_finds_several_ticks_queued_runs_the_newest_only():
     host = Host(node, nodes.node_id("robot", 0), s, bus, clock="lockstep", stop=_Stop(), parent_pid=os.getppid())
     bus.inbox = [Received(keys.CLOCK_TICK, rm.Tick(k, False, 0.0, 1.0, ()), None) for k in (3, 4, 5)]
 
-    def poll(timeout_s, wake_only=False):  # the final tick once the newest is done
+    def poll(timeout_s, wake_only=False, data_wakes=False):  # the final tick once the newest is done
         out, bus.inbox = bus.inbox, []
         if not out and any(isinstance(x, rm.Done) for x, _ in bus.sent):
             out = [Received(keys.CLOCK_TICK, rm.Tick(6, True, 0.0, 1.0, ()), None)]

@@ -13,12 +13,14 @@ from fleet.wire import keys
 from fleet.wire import messages as m
 
 
-@pytest.fixture
-def fabric():
+@pytest.fixture(params=[False, True], ids=["fifo", "direct"])
+def fabric(request):
+    """A router and a client, each with a bus: data in FIFO channels (the launcher's) or
+    handed over on Zenoh's thread to one queue (``direct``, a vehicle's)."""
     ep = tr.free_endpoint()
     assert ep.startswith("tcp/127.0.0.1:")
     with tr.open_session(tr.router_config([ep])) as router, tr.open_session(tr.client_config([ep])) as client:
-        yield ep, tr.Bus(router, "t1"), tr.Bus(client, "t1")
+        yield ep, tr.Bus(router, "t1", direct=request.param), tr.Bus(client, "t1", direct=request.param)
 
 
 def _collect(bus, n, timeout_s=5.0):
@@ -121,7 +123,7 @@ def test_cells_route_a_state_only_to_the_subscribers_of_its_cell(fabric):
     every.subscribe(keys.ROBOT_SIM)
     pub = tr.Bus(client.session, "t1", cell_m=8.0)
     with tr.open_session(tr.client_config([ep])) as s2:
-        near = tr.Bus(s2, "t1", cell_m=8.0)  # a robot listening to cell (0, 0) only
+        near = tr.Bus(s2, "t1", cell_m=8.0, direct=router.direct)  # a robot listening to cell (0, 0) only
         near.set_cells(keys.ROBOT_SIM, {(0, 0)}, counted=False)
         time.sleep(0.2)
         a = m.SimState(3, 1, 0.05, 1.0, 2.0, 0.5, 1.0, 0.0, 1.1, 2.1)  # cell (0, 0)
@@ -193,6 +195,35 @@ class _Session:
         self.closed += 1
         if self.fails:
             raise zenoh.ZError("close operation timed out!")
+
+
+def test_data_ends_a_direct_bus_wait_for_data():
+    """A vehicle waiting for a lockstep tick's last inputs wakes when one comes, not at the
+    end of its wait (a minute here: the state comes after 0.2 s); a wait for the wake items
+    only leaves the data where it is, in order, for the next look."""
+    import threading
+
+    ep = tr.free_endpoint()
+    with tr.open_session(tr.router_config([ep])) as rs, tr.open_session(tr.client_config([ep])) as cs:
+        node, client = tr.Bus(rs, "t1", direct=True), tr.Bus(cs, "t1")
+        node.subscribe(keys.ROBOT_SIM)
+        time.sleep(0.1)
+        a, b = (m.SimState(3, k, 0.05 * k, 1.0, 2.0, 0.5, 1.0, 0.0, 1.1, 2.1) for k in (1, 2))
+        later = threading.Timer(0.2, client.publish, (a, 1))
+        later.start()
+        t0 = time.monotonic()
+        try:
+            got = node.poll(60.0, data_wakes=True)
+        finally:
+            later.cancel()
+        assert time.monotonic() - t0 < 30.0 and [r.msg for r in got] == [a]
+        client.publish(b, 2)
+        client.publish(a, 3)
+        deadline = time.monotonic() + 10.0
+        while node._data.qsize() < 2 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert node.poll(0.05, wake_only=True) == []
+        assert [(r.msg, r.stamp) for r in node.poll(0.0)] == [(b, 2), (a, 3)]
 
 
 def test_a_close_that_times_out_is_a_log_line_and_errors_inside_still_propagate(caplog):

@@ -31,6 +31,7 @@ import json
 import math
 import os
 import pstats
+import queue
 import resource
 import signal
 import statistics
@@ -106,13 +107,14 @@ def _floor_robot(
     radio_every = max(1, round(s.radio.period_s / tick_s))
     stats_every = max(1, round(1.0 / tick_s))
     with transport.closing(transport.open_session(transport.client_config([endpoint]), timeout_s=60.0)) as z:
+        data: queue.SimpleQueue[Any] = queue.SimpleQueue()  # as a vehicle's bus: one queue, fed on Zenoh's thread
 
-        def fifo(k: str) -> Any:
-            return z.declare_subscriber(k, zenoh.handlers.FifoChannel(transport.FIFO_CAPACITY))
+        def into_queue(k: str) -> Any:
+            return z.declare_subscriber(k, zenoh.handlers.Callback(data.put, indirect=False))
 
-        subs = [fifo(keys.subscriber_key(run, keys.ROBOT_SIM, c)) for c in sorted(area)]
-        subs += [fifo(keys.key(run, t)) for t in (keys.TARGET, keys.POSE.format(robot_id=i), keys.IMPAIR)]
-        clock = fifo(keys.key(run, keys.CLOCK_TICK))
+        subs = [into_queue(keys.subscriber_key(run, keys.ROBOT_SIM, c)) for c in sorted(area)]
+        subs += [into_queue(keys.key(run, t)) for t in (keys.TARGET, keys.POSE.format(robot_id=i), keys.IMPAIR)]
+        clock = z.declare_subscriber(keys.key(run, keys.CLOCK_TICK), zenoh.handlers.FifoChannel(transport.FIFO_CAPACITY))
         token = z.liveliness().declare_token(keys.liveliness_key(run, f"robot/{i}"))
 
         def pub(topic: str, c: Any = None) -> Any:  # with the congestion control a realtime node gives it
@@ -133,13 +135,13 @@ def _floor_robot(
             due = epoch + k * tick_s
             if (wait := due - time.time()) > 0:
                 time.sleep(wait)
-            for sub in subs:
-                while (sample := sub.try_recv()) is not None:
-                    sample.payload.to_bytes()
-                    att = sample.attachment
-                    if att is not None:
-                        att.to_bytes()
-                    received += 1
+            for _ in range(data.qsize()):
+                sample = data.get_nowait()
+                sample.payload.to_bytes()
+                att = sample.attachment
+                if att is not None:
+                    att.to_bytes()
+                received += 1
             att = struct.pack("<q", k) + tag
             k1 = k + 1
             if k1 % radio_every == 0:

@@ -61,7 +61,7 @@ def _peer(role: int, mode: str, endpoint: str, run: str, pings: int, out: Path, 
 
             cell_m = 8.0
             me = (0.0, 0.0) if role == 0 else (3.0, 0.0)  # neighbours 3 m apart, in one 8 m cell
-            bus = transport.Bus(z, run, cell_m, RunLimits(2, total + 2, frozenset({2, 3})), secret)
+            bus = transport.Bus(z, run, cell_m, RunLimits(2, total + 2, frozenset({2, 3})), secret, direct=True)
             bus.set_cells(keys.ROBOT_SIM, cells.area(*me, 8.0, 4.0, cell_m).cells, counted=False)
             poll = host.DATA_POLL_S[0]
 
@@ -70,7 +70,7 @@ def _peer(role: int, mode: str, endpoint: str, run: str, pings: int, out: Path, 
 
             def wait() -> None:
                 while True:
-                    for got in bus.poll(poll):
+                    for got in bus.poll(poll, data_wakes=True):
                         if isinstance(got, transport.Received) and got.msg.robot_id != role:
                             return
 

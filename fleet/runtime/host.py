@@ -23,8 +23,10 @@ At the end (``Tick(final)``, or the last realtime tick) the node's ``finish()`` 
 The process dies with the launcher (parent-death signal, plus a parent-pid check) and runs a
 little nicer than it: the launcher is the router and the clock, everyone's critical path.
 
-Data arrives in FIFO channels that Zenoh fills without the GIL (:class:`fleet.runtime.transport.Bus`);
-only clock ticks wake the loop. A tick whose inputs are not all here yet polls for them.
+A vehicle's data arrives in one queue that Zenoh's thread fills (a direct
+:class:`fleet.runtime.transport.Bus`), a service's or the recorder's in FIFO channels that
+Zenoh fills without the GIL; only clock ticks wake the loop, but for a lockstep tick whose
+inputs are not all here yet: it waits for them (a vehicle's wait ends when one comes).
 
 A node with a listening area (a robot, ``area_for``; :mod:`fleet.sim.cells`) subscribes to the
 simulator states of its area's cells only. After tick ``k`` it holds the cells of the areas
@@ -80,7 +82,8 @@ STALL_LOG_S = 10.0  # log what a lockstep tick is still waiting for after this l
 NODE_ZENOH_RUNTIME = (
     "(app: (worker_threads: 1), rx: (handover: app), tx: (handover: app), acc: (handover: app), net: (handover: app))"
 )
-DATA_POLL_S = (0.0002, 0.002)  # waiting for data (no wake-up): poll, backing off within this range
+DATA_POLL_S = (0.0002, 0.002)  # waiting for data (which wakes the wait): look at the wake items at least this
+# often, backing off within this range
 OBSERVER_DRAIN_S = 10.0  # lockstep, at the final tick: how long an observer waits for the inputs of
 # the last tick completed (it logs every tick up to it)
 OBSERVER_TAIL_PERIODS = 2  # realtime, after the last tick: an observer listens this many tick periods
@@ -153,12 +156,12 @@ class Host:
             log.warning("launcher %d is gone; exiting", self.parent_pid)
             self.stop.flag = True
 
-    def receive(self, timeout_s: float, wake_only: bool = False) -> None:
+    def receive(self, timeout_s: float, wake_only: bool = False, data_wakes: bool = False) -> None:
         """Wait up to ``timeout_s`` for samples and file them: ticks, data by stamp
-        (``wake_only``: ticks only, :meth:`fleet.runtime.transport.Bus.poll`'s; for a wait
-        whose data is read once the tick comes)."""
+        (``wake_only``: ticks only, for a wait whose data is read once the tick comes;
+        ``data_wakes``: data ends the wait too; :meth:`fleet.runtime.transport.Bus.poll`'s)."""
         t0 = time.perf_counter()
-        got = self.bus.poll(min(timeout_s, POLL_S), wake_only=wake_only)
+        got = self.bus.poll(min(timeout_s, POLL_S), wake_only=wake_only, data_wakes=data_wakes)
         self.wait_s += time.perf_counter() - t0
         if not got:
             self._check_parent()
@@ -245,10 +248,12 @@ class Host:
                 if not logged and time.monotonic() - waiting_since > STALL_LOG_S:
                     log.warning("tick %d still waiting for: %s", self.pending[0].tick, self.inbox.missing(self.pending[0]))
                     logged = True
-                self.receive(backoff)
+                self.receive(backoff, data_wakes=True)
                 backoff = min(2 * backoff, DATA_POLL_S[1])
             else:  # waiting for the next tick: its inputs are read once it is here
                 self.receive(POLL_S, wake_only=True)
+                if self.pending:  # and they came before it (most ticks, all of them: no second look)
+                    self.receive(0.0)
 
     def _skip_missed(self) -> None:
         """A barrier member has one tick at a time: several queued means the clock went on
@@ -422,7 +427,13 @@ def host_main(
         stop = _Stop()
         secret = bytes.fromhex(cfg["secret"]) if cfg.get("secret") else None
         bus = transport.Bus(
-            session, cfg["run"], s.radio.cell_m, transport.run_limits(s), secret, lossy=cfg["clock"] == "realtime"
+            session,
+            cfg["run"],
+            s.radio.cell_m,
+            transport.run_limits(s),
+            secret,
+            lossy=cfg["clock"] == "realtime",
+            direct=nodes.kind(kind).vehicle,
         )
         host = Host(
             node, nodes.node_id(kind, index), s, bus, clock=cfg["clock"], stop=stop, parent_pid=parent_pid, restart=restart

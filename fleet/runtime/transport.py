@@ -242,7 +242,8 @@ class Presence(NamedTuple):
 
 
 class Bus:
-    """One process's publishers and subscribers, all feeding one queue.
+    """One process's publishers and subscribers; what they receive comes out of :meth:`poll`,
+    decoded and checked.
 
     Parameters
     ----------
@@ -266,6 +267,13 @@ class Bus:
         sample towards a receiver that cannot keep up holds up the router's thread and every
         link it serves (at 100 robots on 2 cores, runs in which some robots' truth and final
         reports arrived seconds late, then not at all). Lockstep counts every sample: all ``BLOCK``.
+    direct : bool, optional
+        A vehicle's bus: Zenoh's thread hands every data sample to one queue itself (the
+        queue's ``put``, a C call: no Python runs there) and runs the wake callbacks itself
+        (no thread in between), and a wait for data (:meth:`poll` with ``data_wakes``) ends
+        when a sample comes instead of at its next look. Not for a process whose Python is
+        busy while samples pour in (the launcher, whose Zenoh threads are the router's; the
+        services; the recorder): Zenoh's thread would wait for the GIL at every sample.
     """
 
     def __init__(
@@ -276,14 +284,17 @@ class Bus:
         limits: RunLimits | None = None,
         secret: bytes | None = None,
         lossy: bool = False,
+        direct: bool = False,
     ):
         self.session, self.run, self.cell_m, self.limits, self.secret = session, run, cell_m, limits, secret
-        self.lossy = lossy
+        self.lossy, self.direct = lossy, direct
         self._cell_subs: dict[tuple[str, cells.Cell | None], Any] = {}  # (pattern, cell or None: every cell)
         self.cell_changes = 0  # cell subscribers declared and undeclared after the first
         self._q: queue.SimpleQueue[tuple[int, Any]] = queue.SimpleQueue()
         self._subs: list[Any] = []
         self._fifos: list[Any] = []  # data subscribers with FIFO channels, drained by poll()
+        # a direct bus's data samples, in arrival order, handed over on Zenoh's thread
+        self._data: queue.SimpleQueue[Any] | None = queue.SimpleQueue() if direct else None
         self._spill: list[Any] = []  # what undeclared cell subscribers held, for the next poll
         self._keys: dict[str, tuple[str, cells.Cell | None, bytes, Any, Any]] = {}  # key expression -> _route()
         self._pubs: OrderedDict[tuple[str, cells.Cell | None], tuple[zenoh.Publisher, bytes]] = OrderedDict()  # LRU
@@ -299,10 +310,11 @@ class Bus:
         """Receive every sample on topics matching ``pattern`` (see :mod:`fleet.wire.keys`).
 
         Data goes into a FIFO channel that Zenoh fills without the GIL and :meth:`poll`
-        drains, so a busy node never stalls Zenoh's threads (a direct callback would make
-        them wait for the GIL: throughput collapses and, in the launcher, the router stalls
-        for everyone). ``wake``: a callback run on a Python thread instead, which also
-        ends a waiting :meth:`poll`; for the few messages a loop waits for (ticks, dones).
+        drains, so a busy process never stalls Zenoh's threads (a callback would make them
+        wait for the GIL: throughput collapses and, in the launcher, the router stalls for
+        everyone); on a ``direct`` bus into its one data queue. ``wake``: a callback (on a
+        Python thread of its own; on a direct bus on Zenoh's) that also ends a waiting
+        :meth:`poll`; for the few messages a loop waits for (ticks, dones).
         """
         k = keys.subscriber_key(self.run, pattern)
         if wake:
@@ -311,11 +323,18 @@ class Bus:
             def on_sample(sample: zenoh.Sample) -> None:
                 q.put((_DATA, sample))
 
-            self._subs.append(self.session.declare_subscriber(k, zenoh.handlers.Callback(on_sample)))
+            self._subs.append(self.session.declare_subscriber(k, zenoh.handlers.Callback(on_sample, indirect=not self.direct)))
         else:
-            sub = self.session.declare_subscriber(k, zenoh.handlers.FifoChannel(FIFO_CAPACITY))
-            self._subs.append(sub)
-            self._fifos.append(sub)
+            self._subs.append(self._data_subscriber(k))
+
+    def _data_subscriber(self, k: str) -> Any:
+        """A data subscriber on key expression ``k``: into the data queue (a direct bus), or
+        a FIFO channel that :meth:`poll` drains."""
+        if self._data is not None:  # the queue's own put, a C call: no Python runs on Zenoh's thread
+            return self.session.declare_subscriber(k, zenoh.handlers.Callback(self._data.put, indirect=False))
+        sub = self.session.declare_subscriber(k, zenoh.handlers.FifoChannel(FIFO_CAPACITY))
+        self._fifos.append(sub)
+        return sub
 
     def set_cells(self, pattern: str, wanted: Iterable[cells.Cell] | None, counted: bool = True) -> None:
         """Subscribe to spatial ``pattern`` in exactly the cells ``wanted`` (``None``: in every
@@ -324,15 +343,12 @@ class Bus:
         wanted = {None} if wanted is None else set(wanted)
         have = {c for p, c in self._cell_subs if p == pattern}
         for c in sorted(wanted - have, key=str):  # the new ones first: no gap when every cell and cells swap
-            sub = self.session.declare_subscriber(
-                keys.subscriber_key(self.run, pattern, c), zenoh.handlers.FifoChannel(FIFO_CAPACITY)
-            )
-            self._cell_subs[(pattern, c)] = sub
-            self._fifos.append(sub)
+            self._cell_subs[(pattern, c)] = self._data_subscriber(keys.subscriber_key(self.run, pattern, c))
         for c in have - wanted:  # a sample both held is taken twice (the inbox files it once)
             sub = self._cell_subs.pop((pattern, c))
-            self._fifos.remove(sub)
-            self._take(sub, self._spill)
+            if sub in self._fifos:  # what it holds is kept (a direct bus's samples are in its queue)
+                self._fifos.remove(sub)
+                self._take(sub, self._spill)
             sub.undeclare()
         if counted:
             self.cell_changes += len(have ^ wanted)
@@ -428,24 +444,35 @@ class Bus:
 
     # -------------------------------------------------------------- receiving
 
-    def poll(self, timeout_s: float | None = 0.0, wake_only: bool = False) -> list[Received | Presence | Request]:
+    def poll(
+        self, timeout_s: float = 0.0, wake_only: bool = False, data_wakes: bool = False
+    ) -> list[Received | Presence | Request]:
         """Everything that has arrived (at most :data:`POLL_BUDGET` items; the rest waits for
         the next call), decoded and validated. If nothing has, wait up to ``timeout_s``
-        (``None``: forever) for a *wake* item (see :meth:`subscribe`), then collect what
-        arrived meanwhile; data alone does not end the wait. ``wake_only``: the wake items
-        only, the data channels left for a later call (a node that reads its data once a
-        tick starts passes over its ~15 channels once a tick, not at every wait)."""
+        for a *wake* item (see :meth:`subscribe`), then collect what
+        arrived meanwhile; data alone does not end the wait, but with ``data_wakes`` on a
+        direct bus a data sample ends it too (a wait for data that is on its way: a
+        lockstep tick's last inputs). ``wake_only``: the wake items only, the data left for
+        a later call (a node that reads its data once a tick starts reads it once a tick,
+        not at every wait)."""
         out: list[Received | Presence | Request] = []
         if not wake_only:
             self._drain(out)
+        waited = not out and bool(timeout_s)
         try:
-            if out or not timeout_s:
+            if not waited:
+                item = self._q.get_nowait()
+            elif data_wakes and self._data is not None and not wake_only and self._q.empty():
+                try:  # the wake items are looked at after it, and at the next call
+                    self._take_one(self._data.get(timeout=timeout_s), out)
+                except queue.Empty:
+                    pass
                 item = self._q.get_nowait()
             else:
                 item = self._q.get(timeout=timeout_s)
         except queue.Empty:
-            if not out and timeout_s and not wake_only:
-                self._drain(out)
+            if waited and not wake_only or wake_only and self._data is not None and self._data.qsize() > FIFO_CAPACITY:
+                self._drain(out)  # what came meanwhile (or a flood, read and dropped rather than held)
             return out
         while True:
             kind, sample = item
@@ -470,6 +497,22 @@ class Bus:
             self._spill.clear()
         for sub in self._fifos:
             self._take(sub, out, POLL_BUDGET)
+        q = self._data
+        if q is not None and not q.empty():
+            if _wire is not None:  # the samples there now (this thread is the queue's only reader)
+                _wire.drain(q.get_nowait, out, POLL_BUDGET, self._keys, self._accept, _PUT, q.qsize())
+            else:
+                for _ in range(min(q.qsize(), max(POLL_BUDGET - len(out), 0))):
+                    self._take_one(q.get_nowait(), out)
+
+    def _take_one(self, sample: zenoh.Sample, out: list[Any]) -> None:
+        """Accept one data sample into ``out``, as :meth:`_take` does."""
+        if _wire is not None:
+            _wire.drain([sample].pop, out, -1, self._keys, self._accept, _PUT, 1)
+            return
+        got = self._accept(sample)
+        if got is not None:
+            out.append(got)
 
     def _take(self, sub: Any, out: list[Any], budget: int | None = None) -> None:
         """Decode what ``sub`` holds into ``out``, until ``out`` holds ``budget`` items."""

@@ -14,7 +14,7 @@
  *                                         Bus._accept of a data sample on one key: signature,
  *                                         decoding, sender and cell against the key, the run's
  *                                         limits, the stamp; None for anything else
- *   drain(sub, out, budget, routes, slow, put)
+ *   drain(sub, out, budget, routes, slow, put[, count])
  *                                         Bus._take: a subscriber's samples through their keys'
  *                                         Routes, or slow(sample) where there is none or it says None
  *
@@ -634,17 +634,21 @@ done:
     return got;
 }
 
-/* drain(sub, out, budget, routes, slow, put): Bus._take. Every sample sub.try_recv() gives, until
- * out holds budget items (budget < 0: no limit), goes through its key's Route in routes (key ->
- * a tuple whose item 4 is it), or, where there is none or it refuses the sample, slow(sample);
- * what is not None is appended to out. */
+/* drain(sub, out, budget, routes, slow, put[, count]): Bus._take. Every sample sub.try_recv() gives
+ * (with count >= 0: sub is a callable, called count times for the samples, a queue's get_nowait
+ * and its size), until out holds budget items (budget < 0: no limit), goes through its key's
+ * Route in routes (key -> a tuple whose item 4 is it), or, where there is none or it refuses the
+ * sample, slow(sample); what is not None is appended to out. */
 static PyObject *drain(PyObject *self, PyObject *args) {
     PyObject *sub, *out, *routes, *slow, *put;
-    Py_ssize_t budget;
-    if (!PyArg_ParseTuple(args, "OO!nO!OO:drain", &sub, &PyList_Type, &out, &budget, &PyDict_Type, &routes, &slow, &put))
+    Py_ssize_t budget, count = -1;
+    if (!PyArg_ParseTuple(args, "OO!nO!OO|n:drain", &sub, &PyList_Type, &out, &budget, &PyDict_Type, &routes, &slow, &put,
+                          &count))
         return NULL;
+    const int counted = count >= 0;
     while (budget < 0 || PyList_GET_SIZE(out) < budget) {
-        PyObject *sample = PyObject_CallMethodNoArgs(sub, s_try_recv);
+        if (counted && count-- == 0) break;
+        PyObject *sample = counted ? PyObject_CallNoArgs(sub) : PyObject_CallMethodNoArgs(sub, s_try_recv);
         if (sample == NULL) return NULL;
         if (sample == Py_None) {
             Py_DECREF(sample);
@@ -671,7 +675,7 @@ static PyMethodDef methods[] = {
     {"verify", verify, METH_VARARGS,
      "verify(secret, key, payload, att): att without its signature if that is the sample's, else None."},
     {"drain", drain, METH_VARARGS,
-     "drain(sub, out, budget, routes, slow, put): Bus._take, each sample through its key's Route or slow(sample)."},
+     "drain(sub, out, budget, routes, slow, put[, count]): Bus._take, each sample through its key's Route or slow(sample)."},
     {NULL, NULL, 0, NULL},
 };
 

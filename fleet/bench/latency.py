@@ -7,13 +7,14 @@ other in the same run; half the median round trip is the one-way latency:
 
 * **raw**: zenoh-python alone, the way a ping is written: a publisher, a FIFO subscriber and
   a blocking ``recv()``, an 82-byte payload (a simulator state's size);
-* **raw, polled**: the same, but the receiver looks at its channel the way a node waiting
+* **raw, polled**: the same, but the receiver looks at its channel the way a service waiting
   for data does (``try_recv`` every :data:`fleet.runtime.host.DATA_POLL_S` [0] seconds);
 * **emulator**: the emulator's own path, :class:`fleet.runtime.transport.Bus` on both sides:
   a :class:`fleet.wire.messages.SimState` encoded, stamped, signed with the run's secret and
   published under its sender's cell; the neighbour subscribed to its listening area's cells,
-  polling as a lockstep node waits for data, checking the signature, decoding and checking
-  the state against the run, then answering with its own state.
+  waiting as a lockstep vehicle waits for data (a direct bus: woken by the sample),
+  checking the signature, decoding and checking the state against the run, then answering
+  with its own state.
 
 Injected latency is off (the radio model's delay is applied on top, in ticks, by design; a
 state published in tick ``k`` is used in tick ``k + 1``). The ratio is emulator / raw.

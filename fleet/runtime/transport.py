@@ -448,13 +448,12 @@ class Bus:
         self, timeout_s: float = 0.0, wake_only: bool = False, data_wakes: bool = False
     ) -> list[Received | Presence | Request]:
         """Everything that has arrived (at most :data:`POLL_BUDGET` items; the rest waits for
-        the next call), decoded and validated. If nothing has, wait up to ``timeout_s``
-        for a *wake* item (see :meth:`subscribe`), then collect what
-        arrived meanwhile; data alone does not end the wait, but with ``data_wakes`` on a
-        direct bus a data sample ends it too (a wait for data that is on its way: a
-        lockstep tick's last inputs). ``wake_only``: the wake items only, the data left for
-        a later call (a node that reads its data once a tick starts reads it once a tick,
-        not at every wait)."""
+        the next call), decoded and validated. If nothing has, wait up to ``timeout_s`` for a
+        *wake* item (see :meth:`subscribe`), then collect what arrived meanwhile; data alone
+        does not end the wait, but with ``data_wakes`` on a direct bus a data sample ends it
+        too (a wait for data that is on its way: a lockstep tick's last inputs).
+        ``wake_only``: the wake items only, the data left for a later call (a node that reads
+        its data once a tick starts reads it once a tick, not at every wait)."""
         out: list[Received | Presence | Request] = []
         if not wake_only:
             self._drain(out)

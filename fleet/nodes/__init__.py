@@ -181,6 +181,13 @@ def kinds() -> list[Kind]:
     return sorted(_KINDS.values(), key=lambda k: (k.order, k.name))
 
 
+def is_service(k: Any) -> bool:
+    """A node the lockstep clock waits for that is not a vehicle: the testbed's shared hardware
+    (the positioning service, the target). ``k``: a :class:`Kind`, or anything with its
+    ``in_barrier`` and ``vehicle`` (a launcher's child)."""
+    return bool(k.in_barrier and not k.vehicle)
+
+
 def kind(name: str) -> Kind:
     plugins.load()
     try:

@@ -244,9 +244,7 @@ class Collector:
             extra["rate"] = self.rate  # asked for; real_time_factor says what was achieved
             vehicles = [r for r in robots if r.ticks]
             services = [
-                r
-                for nid, r in reps.items()
-                if r.ticks and (c := sup.by_nid.get(nid)) is not None and c.in_barrier and not c.vehicle
+                r for nid, r in reps.items() if r.ticks and (c := sup.by_nid.get(nid)) is not None and nodes.is_service(c)
             ]
             extra["vehicle_deadline_miss_rate"] = sum(r.deadline_misses for r in vehicles) / max(
                 sum(r.ticks for r in vehicles), 1

@@ -370,7 +370,7 @@ def node_nice(k: nodes.Kind) -> int:
     priority, 3-7 % and 1-16 % (README, Performance). An overloaded run then shows as the vehicles' deadline
     misses, which the summary counts, instead of stale cameras. ``FLEET_SERVICES_NICE`` sets the
     services' niceness instead (``fleet bench scale --services-nice 0,5`` compares)."""
-    return services_nice() if k.in_barrier and not k.vehicle else NODE_NICE
+    return services_nice() if nodes.is_service(k) else NODE_NICE
 
 
 def services_nice() -> int:

@@ -80,6 +80,11 @@ def row_list(text: str) -> list[str]:
 def _done(report: dict[str, Any], render: Callable[[dict[str, Any]], str], args: argparse.Namespace) -> int:
     report.setdefault("machine", machine())
     print(render(report))
+    return _write(report, args)
+
+
+def _write(report: dict[str, Any], args: argparse.Namespace) -> int:
+    """Write ``report`` to ``--json FILE`` if given; the exit code."""
     if args.json is not None:
         args.json.write_text(json.dumps(jsonable(report), indent=1) + "\n")
     return 0
@@ -167,10 +172,7 @@ def quick() -> dict[str, Any]:
 def cmd_quick(args: argparse.Namespace) -> int:
     if not args.quick:
         raise UsageError("fleet bench: choose a benchmark (fleet bench --help) or --quick")
-    report = quick()
-    if args.json is not None:
-        args.json.write_text(json.dumps(jsonable(report), indent=1) + "\n")
-    return 0
+    return _write(quick(), args)
 
 
 def register(sub: Any) -> None:

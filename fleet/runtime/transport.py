@@ -287,7 +287,7 @@ class Bus:
         direct: bool = False,
     ):
         self.session, self.run, self.cell_m, self.limits, self.secret = session, run, cell_m, limits, secret
-        self.lossy, self.direct = lossy, direct
+        self.lossy = lossy
         self._cell_subs: dict[tuple[str, cells.Cell | None], Any] = {}  # (pattern, cell or None: every cell)
         self.cell_changes = 0  # cell subscribers declared and undeclared after the first
         self._q: queue.SimpleQueue[tuple[int, Any]] = queue.SimpleQueue()
@@ -303,6 +303,11 @@ class Bus:
         self._throttle = Throttle()
         self.received: Counter[str] = Counter()  # accepted samples per topic
         self.published: Counter[str] = Counter()  # samples published per topic
+
+    @property
+    def direct(self) -> bool:
+        """A direct bus (see the class): its data goes to one queue."""
+        return self._data is not None
 
     # -------------------------------------------------------------- declarations
 

@@ -25,8 +25,9 @@ from dataclasses import dataclass
 from fleet.wire.cellid import CELL_LIMIT, NO_CELL, Cell, cell_from_id, cell_id, chunk, parse_chunk  # noqa: F401 (re-exported)
 
 
-def _index(v: float, cell_m: float) -> int:
-    q = v / cell_m  # may be infinite (a huge coordinate over a cell under 1 m): clipped, never floored
+def _clipped(q: float) -> int:
+    """The cell index of quotient ``q`` (coordinate over cell side), clipped to +-CELL_LIMIT; an
+    infinite one (a huge coordinate over a cell under 1 m) is clipped, never floored."""
     return CELL_LIMIT if q >= CELL_LIMIT else -CELL_LIMIT if q < -CELL_LIMIT else math.floor(q)
 
 
@@ -35,7 +36,7 @@ def cell_of(x: float, y: float, cell_m: float) -> Cell:
     qx, qy = x / cell_m, y / cell_m
     if -CELL_LIMIT <= qx < CELL_LIMIT and -CELL_LIMIT <= qy < CELL_LIMIT:
         return (math.floor(qx), math.floor(qy))
-    return (_index(x, cell_m), _index(y, cell_m))
+    return (_clipped(qx), _clipped(qy))
 
 
 def square(x: float, y: float, half_m: float, cell_m: float) -> frozenset[Cell]:

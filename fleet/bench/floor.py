@@ -9,8 +9,8 @@ changes, the clock), its liveliness token and its four publishers with the same 
 the same rates (20 Hz truth and telemetry, 10 Hz simulator state, 1 Hz radio statistics),
 ticking on the wall clock from a shared epoch. Its samples come as a vehicle's do (handed to
 one queue on Zenoh's thread, :class:`fleet.runtime.transport.Bus` ``direct``); it reads every
-sample's payload and attachment out of Zenoh, but decodes, signs, checks and computes nothing. The bench process
-(in a subprocess of its own) is the router and publishes the target's state and an
+sample's payload and attachment out of Zenoh, but decodes, signs, checks and computes
+nothing. The bench process (in a subprocess of its own) is the router and publishes the target's state and an
 fix for every robot on its key at the positioning service's rate, as the other two nodes would.
 ``N`` floor processes run at once, placed where the fleet of ``fleet bench scale`` starts.
 

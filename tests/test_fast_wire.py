@@ -299,6 +299,28 @@ def test_every_tick_s_traffic_has_a_compiled_route():
     assert bus._route(tr.keys.data_key("run1", "clock/tick"))[4] is None  # a manifest: the Python path
 
 
+@needs_wire
+def test_a_route_notes_its_key_for_declaring_on_the_first_sample_it_accepts_only():
+    """A bus declares a data key to Zenoh once it has accepted a sample on it (a signed one),
+    whichever path took it: a refused sample notes nothing; a route notes its key once."""
+    bus = tr.Bus(None, "run1", 8.0, tr.RunLimits(10, 100, frozenset({0})), b"k" * 16)
+    msg = m.SimState(3, 1, 0.05, 1.0, 2.0, 0.1, 0.5, 0.0, 9.0, -1.0)
+    key_expr = tr.keys.data_key("run1", m.topic_of(msg), bus.cell_of(msg))
+    route = bus._route(key_expr)[4]
+    payload, stamp = m.encode(msg), tr.stamp(5)
+    att = stamp + tr.sign_py(b"k" * 16, key_expr.encode(), payload, stamp)
+    assert route(payload, att[:-1] + b"\0") is None and route(payload, stamp) is None  # forged, unsigned
+    assert bus._declared == {} and bus._to_declare == []
+    assert route(payload, att) is not None
+    assert bus._declared == {key_expr: None} and bus._to_declare == [key_expr]
+    bus._declared.clear()
+    bus._to_declare.clear()
+    assert route(payload, att) is not None and bus._declared == {}  # once per route
+    assert bus._accept(Sample(key_expr, payload, att, tr._PUT)) is not None  # the Python path notes it too
+    assert bus._to_declare == [key_expr]
+    assert bus._accept(Sample(key_expr, payload, att, tr._PUT)) is not None and bus._to_declare == [key_expr]
+
+
 def test_a_topic_names_the_id_its_messages_carry():
     assert tr._topic_id("robot/{robot_id}/sim", "robot/12/sim") == 12
     assert tr._topic_id("robot/{robot_id}/sim", "robot/-1/sim") == -1  # the run's limits refuse it

@@ -152,6 +152,43 @@ def test_cells_route_a_state_only_to_the_subscribers_of_its_cell(fabric):
         assert set(every.malformed_by_cause) == {"cell does not match the key", "bad cell in the key"}
 
 
+def test_a_bus_declares_the_keys_it_accepts_samples_on_and_no_others(fabric, monkeypatch):
+    """Zenoh matches an undeclared key's every sample against every subscription, by its
+    text; a bus declares each data key it has accepted a signed sample on, at the next poll
+    (never one whose samples it refused: nobody outside the run makes it declare), at most
+    DECLARED_KEYS_MAX of them, the oldest undeclared beyond; nothing is lost or reordered
+    while keys come and go."""
+    ep, router, _ = fabric
+    monkeypatch.setattr(tr, "DECLARED_KEYS_MAX", 2)
+    secret = b"k" * 32
+    rx = tr.Bus(router.session, "t1", secret=secret, direct=router.direct)
+    rx.subscribe(keys.ROBOT_SIM)
+    with tr.open_session(tr.client_config([ep])) as cs:
+        member, stranger = tr.Bus(cs, "t1", secret=secret), tr.Bus(cs, "t1")
+        time.sleep(0.2)
+        stranger.publish(m.SimState(5, 1, 0.05, 1.0, 2.0, 0.5, 1.0, 0.0, 1.1, 2.1), 1)  # unsigned
+        sent, got = [], []
+        for k in range(1, 6):
+            for rid in (1, 2, 3):
+                msg = m.SimState(rid, k, 0.05 * k, 1.0, 2.0, 0.5, 1.0, 0.0, 1.1, 2.1)
+                member.publish(msg, k)
+                sent.append(msg)
+            got += [r.msg for r in _collect(rx, 3)]
+            assert len(rx._declared) <= 3 and all(v is None or isinstance(v, zenoh.KeyExpr) for v in rx._declared.values())
+        time.sleep(0.2)
+        got += [r.msg for r in rx.poll(0.1)]
+        assert sorted(got, key=lambda g: (g.robot_id, g.tick)) == sorted(sent, key=lambda g: (g.robot_id, g.tick))
+        assert [g for g in got if g.robot_id == 1] == [g for g in sent if g.robot_id == 1]
+        assert rx.malformed_by_cause == {"unsigned": 1}
+        declared = {keys.key("t1", f"robot/{rid}/sim") for rid in (1, 2, 3)}
+        assert set(rx._declared) <= declared and len([v for v in rx._declared.values() if v is not None]) == 2
+        router.session.close()  # a closed session: the key stays undeclared, nothing raises
+        rx._declared.clear()
+        rx._declare(keys.key("t1", "robot/1/sim"))
+        rx._declare_noted()
+        assert rx._declared == {keys.key("t1", "robot/1/sim"): None}
+
+
 def test_a_flood_cannot_keep_poll_from_returning(fabric, monkeypatch):
     """A subscriber fed faster than it decodes would be drained forever: poll() returns at
     most POLL_BUDGET items; what is left waits, in order, for the next calls."""

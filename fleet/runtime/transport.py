@@ -11,8 +11,11 @@ a robot subscribes only to the cells of its listening area, and changes them as 
 :meth:`Bus.set_cells`). Every data sample carries an
 8-byte *stamp* attachment, the tick it was published in, so a receiver can sort samples by
 tick whatever order they arrive in. Data subscribers use FIFO channels that Zenoh fills
-without the GIL; the node's own loop drains them in :meth:`Bus.poll`, where decoding and
-validation happen; only the few messages a loop waits for (clock ticks, dones) wake it.
+without the GIL (a vehicle's bus: one queue, filled on Zenoh's thread); the node's own loop
+drains them in :meth:`Bus.poll`, where decoding and validation happen; only the few messages
+a loop waits for (clock ticks, dones) wake it. A bus declares to Zenoh each data key it has
+accepted a sample on (:meth:`Bus._declare`), so that Zenoh routes its samples by a cached
+route instead of matching their keys' text against every subscription.
 A sample that does not decode, does not belong on its key or has a bad stamp is counted in
 :attr:`Bus.malformed` and dropped; it never raises.
 """
@@ -21,6 +24,7 @@ from __future__ import annotations
 
 import base64
 import contextlib
+import functools
 import hmac
 import json
 import logging
@@ -65,6 +69,7 @@ FLUSH_S = 20.0  # flush(): the longest wait for the router's answer (a router sh
 # killed process's link still closes at once (the kernel closes its socket).
 LEASE_MS = 60_000
 KEYS_CACHE_MAX = 8192  # data keys whose topic, cell and decoder are kept (a few per robot and cell)
+DECLARED_KEYS_MAX = 1024  # data keys a bus declares to Zenoh (_declare) at most, the oldest undeclared beyond
 _STAMP = struct.Struct("<q")
 _PUT = zenoh.SampleKind.PUT
 _AT = struct.Struct("<d")
@@ -297,6 +302,8 @@ class Bus:
         self._data: queue.SimpleQueue[Any] | None = queue.SimpleQueue() if direct else None
         self._spill: list[Any] = []  # what undeclared cell subscribers held, for the next poll
         self._keys: dict[str, tuple[str, cells.Cell | None, bytes, Any, Any]] = {}  # key expression -> _route()
+        self._declared: dict[str, zenoh.KeyExpr | None] = {}  # data keys declared (None: noted), oldest first
+        self._to_declare: list[str] = []  # noted by _declare, declared by the next poll()
         self._pubs: OrderedDict[tuple[str, cells.Cell | None], tuple[zenoh.Publisher, bytes]] = OrderedDict()  # LRU
         self.malformed = 0
         self.malformed_by_cause: Counter[str] = Counter()  # causes of fleet.wire.limits.CAUSES
@@ -459,6 +466,8 @@ class Bus:
         too (a wait for data that is on its way: a lockstep tick's last inputs).
         ``wake_only``: the wake items only, the data left for a later call (a node that reads
         its data once a tick starts reads it once a tick, not at every wait)."""
+        if self._to_declare:
+            self._declare_noted()
         out: list[Received | Presence | Request] = []
         if not wake_only:
             self._drain(out)
@@ -563,20 +572,21 @@ class Bus:
         if got is None:
             topic, cell = keys.split_key(self.run, key_expr)  # raises for a foreign or garbled key
             key_bytes = key_expr.encode()
-            got = (topic, cell, key_bytes, _decoder_of(topic), self._compiled(topic, cell, key_bytes))
+            got = (topic, cell, key_bytes, _decoder_of(topic), self._compiled(topic, cell, key_expr))
             if len(self._keys) > KEYS_CACHE_MAX:
                 self._keys.clear()
             self._keys[key_expr] = got
         return got
 
-    def _compiled(self, topic: str, cell: cells.Cell | None, key_bytes: bytes) -> Any:
+    def _compiled(self, topic: str, cell: cells.Cell | None, key_expr: str) -> Any:
         """:meth:`_accept` of a data sample on one key in one C call (``fleet.wire._wire.Route``:
         the signature, the decoding, the sender and the cell against the key, the run's limits,
         the stamp), for a fixed-length message type whose checks it can make; ``None`` where
         it cannot (a type with a variable-length field, a key whose samples the checks below
         would all drop, no extension). It accepts a sample only where :meth:`_accept` would,
         and gives what it would; for anything else :meth:`_take` runs :meth:`_accept`, which
-        says why (``tests/test_fast_wire.py``)."""
+        says why (``tests/test_fast_wire.py``); the first sample it accepts declares the key
+        (:meth:`_declare`)."""
         if _wire is None:
             return None
         try:
@@ -595,7 +605,20 @@ class Bus:
         lim = self.limits
         limits = None if lim is None else (lim.robots, lim.ticks, lim.nodes)
         try:  # refused for a type whose id, tick or node field is not an integer (a plug-in's)
-            return _wire.Route(dec, Received, topic, cell, self.received, self.secret, key_bytes, self.cell_m, place, rid, limits)
+            return _wire.Route(
+                dec,
+                Received,
+                topic,
+                cell,
+                self.received,
+                self.secret,
+                key_expr.encode(),
+                self.cell_m,
+                place,
+                rid,
+                limits,
+                functools.partial(self._declare, key_expr),
+            )
         except (TypeError, ValueError):
             return None
 
@@ -660,7 +683,38 @@ class Bus:
             self.drop("bad stamp", key_expr, f"stamp {st}")
             return None
         self.received[topic] += 1
+        if key_expr not in self._declared:
+            self._declare(key_expr)
         return Received(topic, msg, st, cell)
+
+    def _declare(self, key_expr: str) -> None:
+        """Note a data key to declare to Zenoh, once a sample on it is accepted (a signed one, on
+        a signed run: nothing from outside the run makes a bus declare); :meth:`poll` declares
+        it, on the loop's thread (this may run on Zenoh's, which must not wait for Zenoh).
+        Zenoh then routes the key's samples by a cached route, here and at the router, and the
+        router names it by a number: an undeclared key's every sample is matched, by its
+        text, against every subscription (``Resource::get_matches``, a third of a robot's Zenoh
+        thread at 100 robots)."""
+        if key_expr not in self._declared:
+            self._declared[key_expr] = None
+            self._to_declare.append(key_expr)
+
+    def _declare_noted(self) -> None:
+        """Declare the keys :meth:`_declare` noted; beyond :data:`DECLARED_KEYS_MAX`, undeclare
+        the oldest and drop its route (its next sample comes through :meth:`_accept`, which
+        notes it again)."""
+        while self._to_declare:
+            key_expr = self._to_declare.pop(0)
+            while len(self._declared) > DECLARED_KEYS_MAX:
+                old = next(iter(self._declared))
+                ke = self._declared.pop(old)
+                self._keys.pop(old, None)
+                if ke is not None:
+                    with contextlib.suppress(zenoh.ZError):
+                        self.session.undeclare(ke)
+            if key_expr in self._declared:
+                with contextlib.suppress(zenoh.ZError):  # a closed session: the key stays undeclared
+                    self._declared[key_expr] = self.session.declare_keyexpr(key_expr)
 
 
 def congestion_control(cls: type | None, lossy: bool) -> zenoh.CongestionControl:

@@ -380,6 +380,7 @@ typedef struct {
     Decoder *decoder;
     PyTypeObject *received;                     /* a tuple subclass: (topic, msg, stamp, cell) */
     PyObject *topic, *cell, *counter, *secret, *key, *nodes;
+    PyObject *first; /* called (no arguments) on the first sample accepted, then dropped; NULL: none */
     double cell_m;
     Py_ssize_t off_x, off_y, off_rid, off_tick, off_node; /* payload offsets; -1: not checked */
     int64_t cx, cy, rid, robots, ticks;
@@ -387,11 +388,15 @@ typedef struct {
 } Route;
 
 static int Route_init(Route *self, PyObject *args, PyObject *kw) {
-    PyObject *decoder, *received, *topic, *cell, *counter, *secret, *key, *place, *rid, *limits;
+    PyObject *decoder, *received, *topic, *cell, *counter, *secret, *key, *place, *rid, *limits, *first = Py_None;
     double cell_m;
-    if (!PyArg_ParseTuple(args, "O!O!UOO!OSdOOO:Route", &DecoderType, &decoder, &PyType_Type, &received, &topic, &cell,
-                          &PyDict_Type, &counter, &secret, &key, &cell_m, &place, &rid, &limits))
+    if (!PyArg_ParseTuple(args, "O!O!UOO!OSdOOO|O:Route", &DecoderType, &decoder, &PyType_Type, &received, &topic, &cell,
+                          &PyDict_Type, &counter, &secret, &key, &cell_m, &place, &rid, &limits, &first))
         return -1;
+    if (first != Py_None && !PyCallable_Check(first)) {
+        PyErr_SetString(PyExc_TypeError, "first: a callable or None");
+        return -1;
+    }
     Decoder *d = (Decoder *)decoder;
     if (d->cls == NULL || !PyType_IsSubtype((PyTypeObject *)received, &PyTuple_Type)) {
         PyErr_SetString(PyExc_TypeError, "an initialised Decoder and a tuple subclass");
@@ -443,6 +448,7 @@ static int Route_init(Route *self, PyObject *args, PyObject *kw) {
     Py_XSETREF(self->secret, Py_NewRef(secret));
     Py_XSETREF(self->key, Py_NewRef(key));
     Py_XSETREF(self->nodes, Py_NewRef(nodes));
+    Py_XSETREF(self->first, first == Py_None ? NULL : Py_NewRef(first));
     return 0;
 }
 
@@ -536,6 +542,17 @@ static PyObject *route_accept(Route *self, PyObject *payload, PyObject *att) {
         return NULL;
     }
     Py_DECREF(n1);
+    if (self->first != NULL) { /* the key's first accepted sample */
+        PyObject *f = self->first, *r;
+        self->first = NULL;
+        r = PyObject_CallNoArgs(f);
+        Py_DECREF(f);
+        if (r == NULL) {
+            Py_DECREF(got);
+            return NULL;
+        }
+        Py_DECREF(r);
+    }
     return got;
 }
 
@@ -554,6 +571,7 @@ static int Route_traverse(Route *self, visitproc visit, void *arg) {
     Py_VISIT(self->secret);
     Py_VISIT(self->key);
     Py_VISIT(self->nodes);
+    Py_VISIT(self->first);
     return 0;
 }
 
@@ -566,6 +584,7 @@ static int Route_clear(Route *self) {
     Py_CLEAR(self->secret);
     Py_CLEAR(self->key);
     Py_CLEAR(self->nodes);
+    Py_CLEAR(self->first);
     return 0;
 }
 
@@ -578,8 +597,9 @@ static void Route_dealloc(Route *self) {
 static PyTypeObject RouteType = {
     PyVarObject_HEAD_INIT(NULL, 0)
     .tp_name = "fleet.wire._wire.Route",
-    .tp_doc = "Route(decoder, received, topic, cell, counter, secret, key, cell_m, place, rid, limits)(payload, att):\n"
-              "Bus._accept of a data sample on one key, or None (then the Python path decides).",
+    .tp_doc = "Route(decoder, received, topic, cell, counter, secret, key, cell_m, place, rid, limits[, first])(payload, att):\n"
+              "Bus._accept of a data sample on one key, or None (then the Python path decides); first(): called once, on\n"
+              "the first sample it accepts.",
     .tp_basicsize = sizeof(Route),
     .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
     .tp_new = PyType_GenericNew,

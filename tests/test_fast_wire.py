@@ -302,7 +302,8 @@ def test_every_tick_s_traffic_has_a_compiled_route():
 @needs_wire
 def test_a_route_notes_its_key_for_declaring_on_the_first_sample_it_accepts_only():
     """A bus declares a data key to Zenoh once it has accepted a sample on it (a signed one),
-    whichever path took it: a refused sample notes nothing; a route notes its key once."""
+    whichever path took it: a refused sample notes nothing; a route notes its key once; a
+    bus told not to declare keys (a realtime node's) notes none."""
     bus = tr.Bus(None, "run1", 8.0, tr.RunLimits(10, 100, frozenset({0})), b"k" * 16)
     msg = m.SimState(3, 1, 0.05, 1.0, 2.0, 0.1, 0.5, 0.0, 9.0, -1.0)
     key_expr = tr.keys.data_key("run1", m.topic_of(msg), bus.cell_of(msg))
@@ -319,6 +320,9 @@ def test_a_route_notes_its_key_for_declaring_on_the_first_sample_it_accepts_only
     assert bus._accept(Sample(key_expr, payload, att, tr._PUT)) is not None  # the Python path notes it too
     assert bus._to_declare == [key_expr]
     assert bus._accept(Sample(key_expr, payload, att, tr._PUT)) is not None and bus._to_declare == [key_expr]
+    quiet = tr.Bus(None, "run1", 8.0, tr.RunLimits(10, 100, frozenset({0})), b"k" * 16, declare_keys=False)  # realtime
+    assert quiet._route(key_expr)[4](payload, att) is not None and quiet._accept(Sample(key_expr, payload, att, tr._PUT))
+    assert quiet._declared == {} and quiet._to_declare == []
 
 
 def test_a_topic_names_the_id_its_messages_carry():

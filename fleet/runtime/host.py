@@ -434,6 +434,7 @@ def host_main(
             secret,
             lossy=cfg["clock"] == "realtime",
             direct=nodes.kind(kind).vehicle,
+            declare_keys=cfg["clock"] == "lockstep",
         )
         host = Host(
             node, nodes.node_id(kind, index), s, bus, clock=cfg["clock"], stop=stop, parent_pid=parent_pid, restart=restart

@@ -279,6 +279,12 @@ class Bus:
         when a sample comes instead of at its next look. Not for a process whose Python is
         busy while samples pour in (the launcher, whose Zenoh threads are the router's; the
         services; the recorder): Zenoh's thread would wait for the GIL at every sample.
+    declare_keys : bool, optional
+        Declare to Zenoh each data key a sample is accepted on (:meth:`_declare`; the
+        default). A node of a realtime run does not: at 100 robots the router, which runs
+        ahead of the vehicles, spent more on their declarations than they saved (3 pairs of
+        runs: +4-7 % launcher CPU, robot CPU unchanged, more deadline misses); in lockstep at
+        30 robots they save 8 % of a robot's CPU (the README's "Declared keys").
     """
 
     def __init__(
@@ -290,9 +296,10 @@ class Bus:
         secret: bytes | None = None,
         lossy: bool = False,
         direct: bool = False,
+        declare_keys: bool = True,
     ):
         self.session, self.run, self.cell_m, self.limits, self.secret = session, run, cell_m, limits, secret
-        self.lossy = lossy
+        self.lossy, self.declare_keys = lossy, declare_keys
         self._cell_subs: dict[tuple[str, cells.Cell | None], Any] = {}  # (pattern, cell or None: every cell)
         self.cell_changes = 0  # cell subscribers declared and undeclared after the first
         self._q: queue.SimpleQueue[tuple[int, Any]] = queue.SimpleQueue()
@@ -695,7 +702,7 @@ class Bus:
         router names it by a number: an undeclared key's every sample is matched, by its
         text, against every subscription (``Resource::get_matches``, a third of a robot's Zenoh
         thread at 100 robots)."""
-        if key_expr not in self._declared:
+        if self.declare_keys and key_expr not in self._declared:
             self._declared[key_expr] = None
             self._to_declare.append(key_expr)
 

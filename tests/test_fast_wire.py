@@ -299,18 +299,24 @@ def test_every_tick_s_traffic_has_a_compiled_route():
     assert bus._route(tr.keys.data_key("run1", "clock/tick"))[4] is None  # a manifest: the Python path
 
 
+def _signed_sim(**bus_args):
+    """A bus of a signed run, a simulator state's key on it, the key's compiled route, and a
+    signed sample's payload and attachment (stamped tick 5)."""
+    bus = tr.Bus(None, "run1", 8.0, tr.RunLimits(10, 100, frozenset({0})), b"k" * 16, **bus_args)
+    msg = m.SimState(3, 1, 0.05, 1.0, 2.0, 0.1, 0.5, 0.0, 9.0, -1.0)
+    key_expr = tr.keys.data_key("run1", m.topic_of(msg), bus.cell_of(msg))
+    payload, stamp = m.encode(msg), tr.stamp(5)
+    att = stamp + tr.sign_py(b"k" * 16, key_expr.encode(), payload, stamp)
+    return bus, msg, key_expr, bus._route(key_expr)[4], payload, att
+
+
 @needs_wire
 def test_a_route_notes_its_key_for_declaring_on_the_first_sample_it_accepts_only():
     """A bus declares a data key to Zenoh once it has accepted a sample on it (a signed one),
     whichever path took it: a refused sample notes nothing; a route notes its key once; a
     bus told not to declare keys (a realtime node's) notes none."""
-    bus = tr.Bus(None, "run1", 8.0, tr.RunLimits(10, 100, frozenset({0})), b"k" * 16)
-    msg = m.SimState(3, 1, 0.05, 1.0, 2.0, 0.1, 0.5, 0.0, 9.0, -1.0)
-    key_expr = tr.keys.data_key("run1", m.topic_of(msg), bus.cell_of(msg))
-    route = bus._route(key_expr)[4]
-    payload, stamp = m.encode(msg), tr.stamp(5)
-    att = stamp + tr.sign_py(b"k" * 16, key_expr.encode(), payload, stamp)
-    assert route(payload, att[:-1] + b"\0") is None and route(payload, stamp) is None  # forged, unsigned
+    bus, msg, key_expr, route, payload, att = _signed_sim()
+    assert route(payload, att[:-1] + b"\0") is None and route(payload, att[:8]) is None  # forged, unsigned
     assert bus._declared == {} and bus._to_declare == []
     assert route(payload, att) is not None
     assert bus._declared == {key_expr: None} and bus._to_declare == [key_expr]
@@ -320,8 +326,8 @@ def test_a_route_notes_its_key_for_declaring_on_the_first_sample_it_accepts_only
     assert bus._accept(Sample(key_expr, payload, att, tr._PUT)) is not None  # the Python path notes it too
     assert bus._to_declare == [key_expr]
     assert bus._accept(Sample(key_expr, payload, att, tr._PUT)) is not None and bus._to_declare == [key_expr]
-    quiet = tr.Bus(None, "run1", 8.0, tr.RunLimits(10, 100, frozenset({0})), b"k" * 16, declare_keys=False)  # realtime
-    assert quiet._route(key_expr)[4](payload, att) is not None and quiet._accept(Sample(key_expr, payload, att, tr._PUT))
+    quiet, _, _, route, _, _ = _signed_sim(declare_keys=False)  # a realtime node's
+    assert route(payload, att) is not None and quiet._accept(Sample(key_expr, payload, att, tr._PUT))
     assert quiet._declared == {} and quiet._to_declare == []
 
 
@@ -337,12 +343,7 @@ def test_a_topic_names_the_id_its_messages_carry():
 
 @needs_wire
 def test_a_route_takes_only_bytes_and_leaks_nothing():
-    bus = tr.Bus(None, "run1", 8.0, tr.RunLimits(10, 100, frozenset({0})), b"k" * 16)
-    msg = m.SimState(3, 1, 0.05, 1.0, 2.0, 0.1, 0.5, 0.0, 9.0, -1.0)
-    key_expr = tr.keys.data_key("run1", m.topic_of(msg), bus.cell_of(msg))
-    route = bus._route(key_expr)[4]
-    payload, stamp = m.encode(msg), tr.stamp(5)
-    att = stamp + tr.sign_py(b"k" * 16, key_expr.encode(), payload, stamp)
+    bus, msg, key_expr, route, payload, att = _signed_sim()
     assert route(payload, att) == (m.topic_of(msg), msg, 5, (1, -1))
     assert route(bytearray(payload), att) is None and route(payload, memoryview(att)) is None and route("x", att) is None
     for _ in range(1000):

@@ -13,9 +13,9 @@ a robot subscribes only to the cells of its listening area, and changes them as 
 tick whatever order they arrive in. Data subscribers use FIFO channels that Zenoh fills
 without the GIL (a vehicle's bus: one queue, filled on Zenoh's thread); the node's own loop
 drains them in :meth:`Bus.poll`, where decoding and validation happen; only the few messages
-a loop waits for (clock ticks, dones) wake it. A bus declares to Zenoh each data key it has
-accepted a sample on (:meth:`Bus._declare`), so that Zenoh routes its samples by a cached
-route instead of matching their keys' text against every subscription.
+a loop waits for (clock ticks, dones) wake it. A lockstep node's bus declares to Zenoh each
+data key it has accepted a sample on (:meth:`Bus._declare`), so that Zenoh routes its samples
+by a cached route instead of matching their keys' text against every subscription.
 A sample that does not decode, does not belong on its key or has a bad stamp is counted in
 :attr:`Bus.malformed` and dropped; it never raises.
 """
@@ -282,9 +282,9 @@ class Bus:
     declare_keys : bool, optional
         Declare to Zenoh each data key a sample is accepted on (:meth:`_declare`; the
         default). A node of a realtime run does not: at 100 robots the router, which runs
-        ahead of the vehicles, spent more on their declarations than they saved (3 pairs of
-        runs: +4-7 % launcher CPU, robot CPU unchanged, more deadline misses); in lockstep at
-        30 robots they save 8 % of a robot's CPU (the README's "Declared keys").
+        ahead of the vehicles, spent more on their declarations than they saved (8 pairs of
+        runs: +4-9 % launcher CPU, robot CPU unchanged, more deadline misses in 5); in
+        lockstep at 30 robots they save 6-14 % of a robot's CPU (the README's "Declared keys").
     """
 
     def __init__(
@@ -592,8 +592,8 @@ class Bus:
         it cannot (a type with a variable-length field, a key whose samples the checks below
         would all drop, no extension). It accepts a sample only where :meth:`_accept` would,
         and gives what it would; for anything else :meth:`_take` runs :meth:`_accept`, which
-        says why (``tests/test_fast_wire.py``); the first sample it accepts declares the key
-        (:meth:`_declare`)."""
+        says why (``tests/test_fast_wire.py``); the first sample it accepts notes the key for
+        declaring (:meth:`_declare`)."""
         if _wire is None:
             return None
         try:

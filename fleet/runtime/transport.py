@@ -624,7 +624,7 @@ class Bus:
                 place,
                 rid,
                 limits,
-                functools.partial(self._declare, key_expr),
+                functools.partial(self._declare, key_expr) if self.declare_keys else None,
             )
         except (TypeError, ValueError):
             return None
@@ -690,8 +690,7 @@ class Bus:
             self.drop("bad stamp", key_expr, f"stamp {st}")
             return None
         self.received[topic] += 1
-        if key_expr not in self._declared:
-            self._declare(key_expr)
+        self._declare(key_expr)
         return Received(topic, msg, st, cell)
 
     def _declare(self, key_expr: str) -> None:

@@ -328,3 +328,57 @@ def test_both_sides_of_a_link_announce_the_long_lease():
     assert tr.LEASE_MS >= 30_000
     for conf in (tr.router_config(["tcp/127.0.0.1:7447"]), tr.client_config(["tcp/127.0.0.1:7447"])):
         assert json.loads(conf.get_json("transport/link/tx/lease")) == tr.LEASE_MS
+
+
+_READER = """
+import json, os, sys, time
+from fleet.runtime import transport as tr
+conf = tr.client_config([sys.argv[1]])
+if sys.argv[2] == "shm":
+    conf.insert_json5("transport/shared_memory/enabled", "true")
+got = []
+with tr.open_session(conf) as s:
+    sub = s.declare_subscriber("t/manifest", lambda x: got.append(x.payload.to_bytes().hex()))
+    print("ready", flush=True)
+    deadline = time.monotonic() + 20
+    while len(got) < int(sys.argv[3]) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    threads = sorted({open(f"/proc/self/task/{t}/comm").read().strip() for t in os.listdir("/proc/self/task")})
+    print(json.dumps({"payloads": sorted(set(got)), "n": len(got), "threads": threads}), flush=True)
+"""
+
+
+@pytest.mark.parametrize("shm", [False, True], ids=["as-configured", "shared-memory-on"])
+def test_large_samples_go_through_the_socket_not_shared_memory(shm):
+    """A sample of 16 KB (a 100-robot tick's manifest) reaches another process whole, and
+    that process starts no shared-memory watchdog thread (with Zenoh's default it does, and
+    it wakes every 50 ms in every node: 3 % of the machine at 100 robots). The second case,
+    shared memory switched back on at both ends, shows the check sees the thread."""
+    import subprocess
+    import sys
+
+    ep, n, payload = tr.free_endpoint(), 40, bytes(range(256)) * 64
+    conf = tr.router_config([ep])
+    if shm:
+        conf.insert_json5("transport/shared_memory/enabled", "true")
+    with tr.open_session(conf) as router:
+        reader = subprocess.Popen(
+            [sys.executable, "-c", _READER, ep, "shm" if shm else "-", str(n)], stdout=subprocess.PIPE, text=True
+        )
+        try:
+            assert reader.stdout.readline().strip() == "ready"
+            pub = router.declare_publisher("t/manifest")
+            deadline = time.monotonic() + 10
+            while not pub.matching_status.matching and time.monotonic() < deadline:
+                time.sleep(0.01)
+            for _ in range(n):  # spaced: Zenoh negotiates shared memory after a link's first samples
+                pub.put(payload)
+                time.sleep(0.02)
+            out = json.loads(reader.stdout.readline())
+            assert reader.wait(timeout=30) == 0
+        finally:
+            if reader.poll() is None:
+                reader.kill()
+                reader.wait()
+    assert out["n"] == n and out["payloads"] == [payload.hex()]
+    assert any(t.startswith("Watchdog") for t in out["threads"]) is shm, out["threads"]

@@ -14,7 +14,12 @@ import math
 import os
 import statistics
 import sys
+import time
 from typing import Any
+
+REFERENCE_LOOPS = 100_000  # the reference work: a fixed loop of the dict, tuple and float
+# operations a node's Python does (~35 ms on one core of the README's machine, idle)
+REFERENCE_REPEATS = 3
 
 
 def say(text: str) -> None:
@@ -48,7 +53,33 @@ def spread(xs: list[float]) -> dict[str, Any]:
     return {"median": statistics.median(xs), "min": min(xs), "max": max(xs), "values": list(xs)}
 
 
+def reference_ms() -> float:
+    """Milliseconds one core takes now for a fixed piece of Python work (the median of
+    :data:`REFERENCE_REPEATS`): the speed the machine had at that moment. A shared machine's
+    speed drifts (the same runs were up to ×2 slower one day than another, idle both days), so
+    reports of different days are compared through it, and side by side runs within one."""
+    times = []
+    for _ in range(REFERENCE_REPEATS):
+        t0 = time.perf_counter()
+        held: dict[tuple[int, int], float] = {}
+        for i in range(REFERENCE_LOOPS):
+            k = (i & 255, i % 7)
+            held[k] = held.get(k, 0.0) + math.hypot(i, 1.0)
+        times.append((time.perf_counter() - t0) * 1e3)
+    return statistics.median(times)
+
+
 def machine() -> dict[str, Any]:
-    """The core count and the 1-, 5- and 15-minute load averages now (every report has them:
-    the machine is shared, so absolute numbers are taken under whatever load it had)."""
-    return {"cpus": os.cpu_count(), "load_avg": list(os.getloadavg())}
+    """The core count, the 1-, 5- and 15-minute load averages and :func:`reference_ms` now
+    (every report has them: the machine is shared, so absolute numbers are taken under
+    whatever load and speed it had)."""
+    return {"cpus": os.cpu_count(), "load_avg": list(os.getloadavg()), "reference_ms": reference_ms()}
+
+
+def machine_text(m: dict[str, Any]) -> str:
+    """``2 CPUs, load average 0.5 1.2 3.0, reference work 25 ms`` (a report's footer)."""
+    la = m["load_avg"]
+    ref = m.get("reference_ms")  # reports saved before it was measured have none
+    return f"{m['cpus']} CPUs, load average {la[0]:.1f} {la[1]:.1f} {la[2]:.1f}" + (
+        f", reference work {ref:.0f} ms" if ref is not None else ""
+    )

@@ -33,7 +33,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from fleet.bench import machine, ratio, say, spread
+from fleet.bench import machine, machine_text, ratio, say, spread
 
 MODES = ("raw", "raw_polled", "emulator")
 PAYLOAD_BYTES = 82  # an encoded SimState
@@ -210,9 +210,7 @@ def render(report: dict[str, Any]) -> str:
     r1, r2 = report["ratio_emulator_over_raw"], report["ratio_emulator_over_raw_polled"]
     out.append(f"\nemulator / raw: {r1:.2f}; emulator / raw polled: {r2:.2f}")
     m = report["machine"]
-    out.append(
-        f"{m['cpus']} CPUs, load average {m['load_avg'][0]:.1f} {m['load_avg'][1]:.1f} {m['load_avg'][2]:.1f}; {report['command']}"
-    )
+    out.append(f"{machine_text(m)}; {report['command']}")
     return "\n".join(out)
 
 

@@ -16,7 +16,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from fleet.bench import machine, ratio, say, sizes_text, spread
+from fleet.bench import machine, machine_text, ratio, say, sizes_text, spread
 from fleet.bench.runtime import launch, scenario_file
 
 
@@ -71,7 +71,5 @@ def render(report: dict[str, Any]) -> str:
             f"| {'yes' if r['same_trajectory'] else 'NO'} |"
         )
     m = report["machine"]
-    out.append(
-        f"\n{m['cpus']} CPUs, load average {m['load_avg'][0]:.1f} {m['load_avg'][1]:.1f} {m['load_avg'][2]:.1f}; {report['command']}"
-    )
+    out.append(f"\n{machine_text(m)}; {report['command']}")
     return "\n".join(out)

@@ -153,7 +153,7 @@ def test_claims_and_render_from_json(bench, tmp_path, capsys):
 
 
 def _machine_ok(m: dict[str, Any]) -> bool:
-    return m["cpus"] >= 1 and len(m["load_avg"]) == 3 and all(x >= 0 for x in m["load_avg"]) and m["reference_ms"] > 0
+    return m["cpus"] >= 1 and len(m["load_avg"]) == 3 and all(x >= 0 for x in m["load_avg"]) and _spread_ok(m["reference_ms"])
 
 
 def _spread_ok(x: dict[str, Any]) -> bool:

@@ -18,8 +18,8 @@ import time
 from typing import Any
 
 REFERENCE_LOOPS = 100_000  # the reference work: a fixed loop of the dict, tuple and float
-# operations a node's Python does (~35 ms on one core of the README's machine, idle)
-REFERENCE_REPEATS = 3
+# operations a node's Python does (22-39 ms on one core of the README's machine, idle)
+REFERENCE_REPEATS = 7
 
 
 def say(text: str) -> None:
@@ -53,11 +53,13 @@ def spread(xs: list[float]) -> dict[str, Any]:
     return {"median": statistics.median(xs), "min": min(xs), "max": max(xs), "values": list(xs)}
 
 
-def reference_ms() -> float:
-    """Milliseconds one core takes now for a fixed piece of Python work (the median of
-    :data:`REFERENCE_REPEATS`): the speed the machine had at that moment. A shared machine's
-    speed drifts (the same runs were up to ×2 slower one day than another, idle both days), so
-    reports of different days are compared through it, and side by side runs within one."""
+def reference_ms() -> dict[str, Any]:
+    """Milliseconds one core takes now for a fixed piece of Python work, repeated
+    :data:`REFERENCE_REPEATS` times (:func:`spread`): the speed the machine had at that
+    moment. A shared machine's speed drifts: this one's flips between two levels ~1.6x apart
+    within seconds (idle: 22-24 or 35-39 ms a repeat), and the same runs were up to 2x slower
+    on one day than another; compare reports of different days through it, and trust only
+    runs side by side within one."""
     times = []
     for _ in range(REFERENCE_REPEATS):
         t0 = time.perf_counter()
@@ -66,7 +68,7 @@ def reference_ms() -> float:
             k = (i & 255, i % 7)
             held[k] = held.get(k, 0.0) + math.hypot(i, 1.0)
         times.append((time.perf_counter() - t0) * 1e3)
-    return statistics.median(times)
+    return spread(times)
 
 
 def machine() -> dict[str, Any]:
@@ -77,9 +79,9 @@ def machine() -> dict[str, Any]:
 
 
 def machine_text(m: dict[str, Any]) -> str:
-    """``2 CPUs, load average 0.5 1.2 3.0, reference work 25 ms`` (a report's footer)."""
+    """``2 CPUs, load average 0.5 1.2 3.0, reference work 36 ms (23-38)`` (a report's footer)."""
     la = m["load_avg"]
     ref = m.get("reference_ms")  # reports saved before it was measured have none
     return f"{m['cpus']} CPUs, load average {la[0]:.1f} {la[1]:.1f} {la[2]:.1f}" + (
-        f", reference work {ref:.0f} ms" if ref is not None else ""
+        f", reference work {ref['median']:.0f} ms ({ref['min']:.0f}-{ref['max']:.0f})" if ref is not None else ""
     )

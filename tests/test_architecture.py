@@ -22,6 +22,18 @@ def test_layered_import_contract():
     assert "0 broken" in r.stdout
 
 
+def test_the_command_line_starts_without_the_heavy_scipy_modules():
+    """``python launch.py`` imports the ``fleet`` command line, and every forked node inherits
+    what it imported: ``scipy.signal`` (and ``scipy.stats`` with it) took ~1 s of that, and a
+    robot's resident memory 98 -> 72 MB without them (README, Performance). Only the rare
+    fallback of :func:`fleet.control.l1.impulse_response` imports it, when it runs."""
+    code = (
+        "import sys, fleet.cli, fleet.runtime.host; print(sorted(m for m in ('scipy.signal', 'scipy.stats') if m in sys.modules))"
+    )
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.strip() == "[]", r.stdout + r.stderr[-2000:]
+
+
 def _cycles(graph: grimp.ImportGraph) -> list[list[str]]:
     """Strongly connected components of more than one module (Tarjan, iterative)."""
     index: dict[str, int] = {}

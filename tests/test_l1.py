@@ -24,6 +24,23 @@ def _run(p: L1Params, h=0.005, T=6.0, a=A, b=B, dist=Disturbance(), v_c=lambda t
     return t, np.array(out), s
 
 
+@pytest.mark.filterwarnings("ignore:Badly conditioned filter coefficients")  # tf2ss on the leading zeros
+def test_the_canonical_form_is_scipys():
+    """:func:`l1._canonical` (what the impulse response is computed from, without importing
+    scipy.signal) gives :func:`scipy.signal.tf2ss`'s matrices, for random strictly proper
+    transfer functions of orders 1 to 4 (leading zeros in the numerator included)."""
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        n = int(rng.integers(1, 5))
+        den = np.concatenate([[rng.uniform(0.5, 2.0)], rng.uniform(0.1, 3.0, n)])
+        num = np.concatenate([[0.0] * int(rng.integers(0, 2)), rng.normal(size=int(rng.integers(1, n + 1)))])
+        a, b, c, d = signal.tf2ss(num, den)
+        got = l1._canonical(num, den)
+        assert all(np.allclose(x, y, rtol=1e-12, atol=1e-12) for x, y in zip((a, b, c), got)) and not d.any()
+    with pytest.raises(ValueError, match="strictly proper"):
+        l1._canonical(np.array([1.0, 2.0]), np.array([1.0, 3.0]))
+
+
 def test_h_matches_its_definition():
     """H = G M / (C G + (1 - C) M), evaluated pointwise on the imaginary axis."""
     num, den = l1.h_tf(A, B, THESIS)

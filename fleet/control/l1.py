@@ -16,7 +16,6 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from scipy import signal
 from scipy.linalg import expm
 
 
@@ -99,6 +98,24 @@ def h_stable(a: float, b: float, p: L1Params) -> bool:
     return bool(np.all(np.real(np.roots(den)) < 0.0))
 
 
+def _canonical(num: np.ndarray, den: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(A, B, C) of the controllable canonical form of a strictly proper ``num / den``, as
+    :func:`scipy.signal.tf2ss` gives them (A's first row -den[1:] / den[0], B the first unit
+    vector, C the numerator over den[0], padded in front)."""
+    den = np.asarray(den, dtype=float)
+    num = np.trim_zeros(np.atleast_1d(np.asarray(num, dtype=float)), "f")
+    n = len(den) - 1
+    if len(num) > n:
+        raise ValueError("impulse_response needs a strictly proper transfer function")
+    a = np.zeros((n, n))
+    a[0] = -den[1:] / den[0]
+    a[1:, :-1] = np.eye(n - 1)
+    b = np.zeros((n, 1))
+    b[0, 0] = 1.0
+    c = np.concatenate([np.zeros(n - len(num)), num / den[0]]).reshape(1, n)
+    return a, b, c
+
+
 def impulse_response(num: np.ndarray, den: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Impulse response of a strictly proper transfer function on the grid ``t``.
 
@@ -106,9 +123,11 @@ def impulse_response(num: np.ndarray, den: np.ndarray, t: np.ndarray) -> np.ndar
     (vectorised over ``t``); falls back to :func:`scipy.signal.impulse` when the modes
     are (nearly) repeated.
     """
-    a, b, c, _ = signal.tf2ss(num, den)
+    a, b, c = _canonical(num, den)
     lam, vec = np.linalg.eig(a)
     if np.linalg.cond(vec) > 1e8:
+        from scipy import signal  # here only: importing scipy.signal takes ~1 s (scipy.stats with it)
+
         return signal.impulse((num, den), T=t)[1]
     left = (c @ vec).ravel()
     right = np.linalg.solve(vec, b).ravel()

@@ -371,7 +371,7 @@ def test_large_samples_go_through_the_socket_not_shared_memory(shm):
             deadline = time.monotonic() + 10
             while not pub.matching_status.matching and time.monotonic() < deadline:
                 time.sleep(0.01)
-            for _ in range(n):  # spaced: Zenoh negotiates shared memory after a link's first samples
+            for _ in range(n):  # spaced over ~1 s: 5 samples at once did not start the thread, even with shared memory on
                 pub.put(payload)
                 time.sleep(0.02)
             out = json.loads(reader.stdout.readline())

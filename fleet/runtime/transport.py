@@ -98,7 +98,7 @@ def _config(mode: str, listen: Iterable[str] = (), connect: Iterable[str] = ()) 
     # No shared memory. Zenoh's default puts every sample of 3 KB or more (a lockstep tick's
     # manifest from 30 robots on) into a shared segment, and each process that reads one
     # starts a thread that wakes every 50 ms to confirm the segments it holds: at 100
-    # robots 3 % of the machine, and lockstep 30 and 100 ran 1.07 and 1.3 times faster
+    # robots 3 % of the machine, and lockstep 30 and 100 ran 1.06 and 1.29 times as fast
     # without it (README, Performance). Samples here are a few KB at most; a copy costs less.
     c.insert_json5("transport/shared_memory/enabled", "false")
     return c

@@ -17,8 +17,8 @@ import sys
 import time
 from typing import Any
 
-REFERENCE_LOOPS = 100_000  # the reference work: a fixed loop of the dict, tuple and float
-# operations a node's Python does (22-39 ms on one core of the README's machine, idle)
+REFERENCE_LOOPS = 50_000  # the reference work: a fixed loop of the dict, tuple and float
+# operations a node's Python does (11-23 ms on one core of the README's machine, idle)
 REFERENCE_REPEATS = 7
 
 
@@ -57,7 +57,7 @@ def reference_ms() -> dict[str, Any]:
     """Milliseconds one core takes now for a fixed piece of Python work, repeated
     :data:`REFERENCE_REPEATS` times (:func:`spread`): the speed the machine had at that
     moment. A shared machine's speed drifts: this one's flips between two levels ~1.6x apart
-    within seconds (idle: 22-24 or 35-39 ms a repeat), and the same runs were up to 2x slower
+    within seconds (idle, twice this work: 22-24 or 35-39 ms a repeat), and the same runs were up to 2x slower
     on one day than another; compare reports of different days through it, and trust only
     runs side by side within one."""
     times = []
@@ -79,7 +79,7 @@ def machine() -> dict[str, Any]:
 
 
 def machine_text(m: dict[str, Any]) -> str:
-    """``2 CPUs, load average 0.5 1.2 3.0, reference work 36 ms (23-38)`` (a report's footer)."""
+    """``2 CPUs, load average 0.5 1.2 3.0, reference work 19 ms (12-20)`` (a report's footer)."""
     la = m["load_avg"]
     ref = m.get("reference_ms")  # reports saved before it was measured have none
     return f"{m['cpus']} CPUs, load average {la[0]:.1f} {la[1]:.1f} {la[2]:.1f}" + (

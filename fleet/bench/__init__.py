@@ -18,7 +18,7 @@ import time
 from typing import Any
 
 REFERENCE_LOOPS = 50_000  # the reference work: a fixed loop of the dict, tuple and float
-# operations a node's Python does (11-23 ms on one core of the README's machine, idle)
+# operations a node's Python does (16-23 ms a repeat, idle, on the README's machine at one moment)
 REFERENCE_REPEATS = 7
 
 

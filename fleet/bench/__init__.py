@@ -78,6 +78,13 @@ def machine() -> dict[str, Any]:
     return {"cpus": os.cpu_count(), "load_avg": list(os.getloadavg()), "reference_ms": reference_ms()}
 
 
+def footer(report: dict[str, Any]) -> str:
+    """A report's last line: its machine (:func:`machine_text`; a report saved before
+    ``machine`` was recorded has only its core count) and the command that made it."""
+    m = report.get("machine")
+    return f"{machine_text(m) if m else str(report['cpus']) + ' CPUs'}; {report['command']}"
+
+
 def machine_text(m: dict[str, Any]) -> str:
     """``2 CPUs, load average 0.5 1.2 3.0, reference work 19 ms (12-20)`` (a report's footer)."""
     la = m["load_avg"]

@@ -22,7 +22,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from fleet.bench import machine_text, ratio, say, sizes_text
+from fleet.bench import footer, ratio, say, sizes_text
 from fleet.bench.runtime import launch, scenario_file
 
 # the summary fields the table uses, kept in the report as they were measured
@@ -102,6 +102,5 @@ def render(report: dict[str, Any]) -> str:
             f"| {r['rtf_no_cells']:.2f} | {r['robot_cpu_per_sim_s_cells']:.3f} | {r['robot_cpu_per_sim_s_no_cells']:.3f} "
             f"| {'yes' if r['same_trajectory'] else 'NO'} |"
         )
-    m = report.get("machine")
-    out.append(f"\n{machine_text(m) if m else str(report['cpus']) + ' CPUs'}; {report['command']}")
+    out.append("\n" + footer(report))
     return "\n".join(out)

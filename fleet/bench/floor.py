@@ -44,7 +44,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from fleet.bench import machine, machine_text, ratio, say, sizes_text, spread
+from fleet.bench import footer, machine, ratio, say, sizes_text, spread
 from fleet.bench.runtime import node_env, run_launcher, scenario_file
 
 PROFILED_ROBOTS = 3  # robot processes profiled in the profiled run (more would slow the run itself)
@@ -479,8 +479,7 @@ def render(report: dict[str, Any]) -> str:
             out.append(f"| {k} | {_f(v, '.4f')} | {_f(ratio(v, tot) * 100, '.0f')} % |")
         out.append(f"| all | {tot:.4f} | 100 % |")
         out.append(f"| the floor | {p['floor_cpu_per_sim_s']:.4f} | {_f(ratio(p['floor_cpu_per_sim_s'], tot) * 100, '.0f')} % |")
-    m = report["machine"]
-    out.append(f"\n{machine_text(m)}; {report['command']}")
+    out.append("\n" + footer(report))
     return "\n".join(out)
 
 

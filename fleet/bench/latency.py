@@ -33,7 +33,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from fleet.bench import machine, machine_text, ratio, say, spread
+from fleet.bench import footer, machine, ratio, say, spread
 
 MODES = ("raw", "raw_polled", "emulator")
 PAYLOAD_BYTES = 82  # an encoded SimState
@@ -209,8 +209,7 @@ def render(report: dict[str, Any]) -> str:
         out.append(f"| {mode} | {x['median']:.0f} ({x['min']:.0f}-{x['max']:.0f}) | {p['median']:.0f} |")
     r1, r2 = report["ratio_emulator_over_raw"], report["ratio_emulator_over_raw_polled"]
     out.append(f"\nemulator / raw: {r1:.2f}; emulator / raw polled: {r2:.2f}")
-    m = report["machine"]
-    out.append(f"{machine_text(m)}; {report['command']}")
+    out.append(footer(report))
     return "\n".join(out)
 
 

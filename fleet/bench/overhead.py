@@ -16,7 +16,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from fleet.bench import machine, machine_text, ratio, say, sizes_text, spread
+from fleet.bench import footer, machine, ratio, say, sizes_text, spread
 from fleet.bench.runtime import launch, scenario_file
 
 
@@ -70,6 +70,5 @@ def render(report: dict[str, Any]) -> str:
             f"| {i['median']:.2f} ({i['min']:.2f}-{i['max']:.2f}) | {r['ratio_zenoh_over_inproc']:.2f} "
             f"| {'yes' if r['same_trajectory'] else 'NO'} |"
         )
-    m = report["machine"]
-    out.append(f"\n{machine_text(m)}; {report['command']}")
+    out.append("\n" + footer(report))
     return "\n".join(out)

@@ -41,7 +41,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from fleet.bench import machine_text, say, sizes_text, threads
+from fleet.bench import footer, say, sizes_text, threads
 from fleet.nodes import onboard as onboard_loop
 from fleet.runtime import RunError, host
 from fleet.runtime.children import sigterm_raises
@@ -400,8 +400,7 @@ def render(report: dict[str, Any]) -> str:
         for r in report["onboard_ratios"]:
             out.append(f"| {r['clock']} | {r['robots']} | {r['rtf_ratio']:.2f} | {r['robot_cpu_ratio']:.2f} |")
     out.append(render_parts(report["rows"]))
-    m = report.get("machine")
-    out.append(f"\n{machine_text(m) if m else str(report['cpus']) + ' CPUs'}; {report['command']}")
+    out.append("\n" + footer(report))
     return "\n".join(out)
 
 

@@ -10,6 +10,11 @@ with it). Columns:
 * real-time factor: sim seconds per wall second, from the first tick to the last
   (lockstep: as fast as the CPUs allow; realtime: 1.00 when every tick keeps its deadline);
 * deadline misses: realtime ticks that ended after the next tick was due (all processes);
+* service ticks late, truth lag, camera fix age: whether the services and the fabric kept up
+  (the summary's overload verdict);
+* ticks on dead reckoning, robot-robot contacts: whether the run was still the scenario
+  (an overloaded realtime run's stale fixes make the flock drift and collide: a long run
+  shows it where 20 s do not, README "Long runs in real time");
 * launch to first tick: from the launcher's start (after the command line has loaded the
   scenario) to tick 0, i.e. forking every node, connecting, subscribing;
 * per robot process: CPU seconds per sim second (1.0 = one core busy), the share of its
@@ -75,6 +80,9 @@ FIELDS = (
     "truth_lag_max_s",
     "fix_age_mean_s",
     "overload",
+    # whether the run was still the scenario: the robots on their cameras, the flock apart
+    "dead_reckoning_fraction",
+    "collisions_robot_robot",
 )
 
 
@@ -361,6 +369,10 @@ def _f(v: Any, fmt: str) -> str:
     return "nan" if v is None else format(v, fmt)
 
 
+def _pct(v: Any) -> str:
+    return "nan" if v is None else f"{100 * v:.0f} %"
+
+
 def render(report: dict[str, Any]) -> str:
     out = []
     e = report["equivalence"]
@@ -371,10 +383,10 @@ def render(report: dict[str, Any]) -> str:
         )
     out.append(
         "| clock | robots | onboard | wire | services nice | processes | real-time factor (range) | deadline misses | max lateness ms "
-        "| service ticks late | truth lag s | camera fix age s | launch to first tick s "
+        "| service ticks late | truth lag s | camera fix age s | ticks on dead reckoning | robot-robot contacts | launch to first tick s "
         "| robot CPU s/sim s (range) | robot in tick() | robot RSS MB | robot PSS MB | launcher CPU s/sim s | crashed | load avg |"
     )
-    out.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    out.append("|---" * 22 + "|")
     span = lambda x, k, f: "" if len(x.get("repeats", ())) < 2 else f" ({x[k + '_range'][0]:{f}}-{x[k + '_range'][1]:{f}})"  # noqa: E731
     cut = lambda x: f", {x['cut_short_runs']} cut short" if x.get("cut_short_runs") else ""  # noqa: E731
     for x in report["rows"]:
@@ -387,7 +399,8 @@ def render(report: dict[str, Any]) -> str:
         out.append(
             f"| {x['clock']} | {x['robots']} | {x['onboard']} | {x.get('wire', 'auto')} | {x.get('services_nice', '0')} | {x['processes_total']} "
             f"| {_f(x['real_time_factor'], '.2f')}{span(x, 'real_time_factor', '.2f')}{cut(x)} | {miss} | {late} "
-            f"| {svc} | {lag} | {_f(x.get('fix_age_mean_s'), '.2f')} "
+            f"| {svc} | {lag} | {_f(x.get('fix_age_mean_s'), '.2f')} | {_pct(x.get('dead_reckoning_fraction'))} "
+            f"| {_f(x.get('collisions_robot_robot'), '.0f')} "
             f"| {_f(x['time_to_first_tick_s'], '.2f')} | {_f(x['robot_cpu_per_sim_s'], '.3f')}{span(x, 'robot_cpu_per_sim_s', '.3f')} "
             f"| {busy} % "
             f"| {_f(x['rss_mb_robot_mean'], '.0f')} | {_f(x['pss_mb_robot_mean'], '.1f')} | {_f(x['launcher_cpu_per_sim_s'], '.2f')} "

@@ -17,6 +17,7 @@ from typing import Any
 
 import pytest
 
+from fleet.bench import runtime
 from fleet.cli import main
 
 approx = pytest.approx
@@ -113,7 +114,10 @@ def test_scale_both_clocks_and_equivalence(quick):
         assert x["robot_busy_share"] == approx(x["compute_s_robot_mean"] / x["wall_s"])
         assert x["launcher_cpu_per_sim_s"] == approx(x["cpu_s_launcher_run"] / x["duration_s"])
         assert 0 <= x["deadline_miss_rate"] <= 1
+        # whether the run was still the scenario: 3 robots apart, their cameras heard
+        assert x["collisions_robot_robot"] == 0 and 0 <= x["dead_reckoning_fraction"] < 0.5
     assert r["stray_processes"] == 0
+    assert "| ticks on dead reckoning | robot-robot contacts |" in runtime.render(r)
 
 
 def test_fanout(quick):

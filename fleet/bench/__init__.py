@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import os
+import signal
 import statistics
 import sys
 import time
@@ -30,6 +31,16 @@ def say(text: str) -> None:
 def ratio(a: float, b: float) -> float:
     """``a / b``, NaN when ``b`` is 0 (written as null in the JSON report)."""
     return a / b if b else math.nan
+
+
+def kill_all(pids: list[int]) -> None:
+    """SIGKILL and reap each of ``pids``, this process's children (one already gone is skipped)."""
+    for pid in pids:
+        try:
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+        except OSError:
+            pass
 
 
 def sizes_text(xs: list[int]) -> str:

@@ -34,7 +34,6 @@ import os
 import pstats
 import queue
 import resource
-import signal
 import statistics
 import struct
 import subprocess
@@ -44,7 +43,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from fleet.bench import footer, machine, ratio, say, sizes_text, spread
+from fleet.bench import footer, kill_all, machine, ratio, say, sizes_text, spread
 from fleet.bench.runtime import node_env, run_launcher, scenario_file
 
 PROFILED_ROBOTS = 3  # robot processes profiled in the profiled run (more would slow the run itself)
@@ -222,12 +221,7 @@ def run_floor(n: int, duration_s: float, tmp: Path) -> dict[str, Any]:
             pids = []
             router_cpu = _cpu_s() - c0
     finally:
-        for pid in pids:
-            try:
-                os.kill(pid, signal.SIGKILL)
-                os.waitpid(pid, 0)
-            except OSError:
-                pass
+        kill_all(pids)
     rows = [json.loads(p.read_text()) for p in outs]
     sim_s = ticks * s.run.tick_s
     return {

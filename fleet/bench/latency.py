@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import statistics
 import subprocess
 import sys
@@ -33,7 +32,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from fleet.bench import footer, machine, ratio, say, spread
+from fleet.bench import footer, kill_all, machine, ratio, say, spread
 
 MODES = ("raw", "raw_polled", "emulator")
 PAYLOAD_BYTES = 82  # an encoded SimState
@@ -144,12 +143,7 @@ def run_pings(pings: int, tmp: Path) -> dict[str, list[float]]:
                     os.waitpid(pid, 0)
                 pids = pids[2:]
     finally:
-        for pid in pids:
-            try:
-                os.kill(pid, signal.SIGKILL)
-                os.waitpid(pid, 0)
-            except OSError:
-                pass
+        kill_all(pids)
     return {mode: json.loads(outs[mode].read_text()) for mode in MODES}
 
 

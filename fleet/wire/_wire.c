@@ -17,6 +17,10 @@
  *   drain(sub, out, budget, routes, slow, put[, count])
  *                                         Bus._take: a subscriber's samples through their keys'
  *                                         Routes, or slow(sample) where there is none or it says None
+ *   records_ok(recs, kinds, robots, nodes, max_cell, max_count)
+ *                                         fleet.wire.limits: True if every manifest record is
+ *                                         one _record_ok accepts, False if one is not, None if it
+ *                                         cannot tell (a record not a 4-tuple of ints of 64 bits)
  *
  * The decoder accepts a payload only if the Python codec (fleet/wire/messages.py) would: the
  * exact length, the version and type bytes, every f64 finite. On None the caller runs the
@@ -688,12 +692,70 @@ static PyObject *drain(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* ------------------------------------------------------------------ manifest records */
+
+/* fleet.wire.limits._record_ok over a whole manifest in one pass, without hashing a record:
+ * kinds[t] for a type id t < 256 is 0 (no such type), 1 (a topic without an id: the id must
+ * be -1), 2 (keyed by a robot id: 0 <= id < robots) or 3 (keyed by a node id: in nodes); a
+ * cell is -1 or in [0, max_cell]; a count in [0, max_count]. */
+static PyObject *records_ok(PyObject *self, PyObject *args) {
+    PyObject *recs, *nodes;
+    Py_buffer kinds;
+    long long robots, max_cell, max_count;
+    if (!PyArg_ParseTuple(args, "O!y*LOLL", &PyTuple_Type, &recs, &kinds, &robots, &nodes, &max_cell, &max_count))
+        return NULL;
+    PyObject *verdict = Py_True;
+    if (kinds.len != 256 || !PyAnySet_Check(nodes)) {
+        PyBuffer_Release(&kinds);
+        PyErr_SetString(PyExc_ValueError, "records_ok: kinds must be 256 bytes and nodes a set");
+        return NULL;
+    }
+    const uint8_t *kind = (const uint8_t *)kinds.buf;
+    Py_ssize_t n = PyTuple_GET_SIZE(recs);
+    for (Py_ssize_t i = 0; i < n && verdict == Py_True; i++) {
+        PyObject *rec = PyTuple_GET_ITEM(recs, i);
+        if (!PyTuple_CheckExact(rec) || PyTuple_GET_SIZE(rec) != 4) {
+            verdict = Py_None;
+            break;
+        }
+        long long v[4];
+        for (int j = 0; j < 4; j++) {
+            PyObject *x = PyTuple_GET_ITEM(rec, j);
+            int overflow = 0;
+            v[j] = PyLong_CheckExact(x) ? PyLong_AsLongLongAndOverflow(x, &overflow) : -1;
+            if (!PyLong_CheckExact(x) || overflow) {
+                verdict = Py_None;
+                break;
+            }
+        }
+        if (verdict != Py_True) break;
+        long long t = v[0], r = v[1], cell = v[2], count = v[3];
+        int k = (t >= 0 && t < 256) ? kind[t] : 0;
+        if (k == 0 || (k == 1 && r != -1) || (k == 2 && !(r >= 0 && r < robots))) {
+            verdict = Py_False;
+        } else if (k == 3) {
+            int in = PySet_Contains(nodes, PyTuple_GET_ITEM(rec, 1));
+            if (in < 0) {
+                PyBuffer_Release(&kinds);
+                return NULL;
+            }
+            if (!in) verdict = Py_False;
+        }
+        if (verdict == Py_True && ((cell != -1 && !(cell >= 0 && cell <= max_cell)) || !(count >= 0 && count <= max_count)))
+            verdict = Py_False;
+    }
+    PyBuffer_Release(&kinds);
+    return Py_NewRef(verdict);
+}
+
 /* ------------------------------------------------------------------ the module */
 
 static PyMethodDef methods[] = {
     {"sign", sign, METH_VARARGS, "sign(secret, key, payload, stamp): the sample's 16-byte keyed BLAKE2b signature."},
     {"verify", verify, METH_VARARGS,
      "verify(secret, key, payload, att): att without its signature if that is the sample's, else None."},
+    {"records_ok", records_ok, METH_VARARGS,
+     "records_ok(recs, kinds, robots, nodes, max_cell, max_count): every manifest record good (True), one not (False), cannot tell (None)."},
     {"drain", drain, METH_VARARGS,
      "drain(sub, out, budget, routes, slow, put[, count]): Bus._take, each sample through its key's Route or slow(sample)."},
     {NULL, NULL, 0, NULL},

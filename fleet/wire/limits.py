@@ -16,6 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
+from fleet.wire import fast
 from fleet.wire import messages as m
 from fleet.wire.cellid import CELL_LIMIT, NO_CELL
 
@@ -67,15 +68,40 @@ GOOD_MAX = 1 << 16
 GOOD_RUNS_MAX = 16
 
 
-def _record_ok(lim: RunLimits, rec: tuple[int, int, int, int]) -> bool:
-    t, r, cell, count = rec
+def _record_kind(t: int) -> tuple[bool, bool] | None:
+    """(keyed by an id, by a node id) of message type id ``t``; ``None``: no such type."""
     kind = _RECORD_KINDS.get(t)
     if kind is None:
         try:
             cls = m.type_by_id(t)
         except KeyError:
-            return False
+            return None
         kind = _RECORD_KINDS[t] = ("{" in cls.TOPIC, "node" in cls.__dataclass_fields__)
+    return kind
+
+
+def _kinds_table() -> bytes:
+    """:func:`_record_kind` of every type id that fits the header's byte, as the compiled check
+    reads it (0 no such type, 1 no id, 2 a robot id, 3 a node id); made again when a plug-in
+    has registered a type since."""
+    n = len(m.registered_types())
+    if _KINDS[0] != n:
+        codes = []
+        for t in range(256):
+            kind = _record_kind(t)
+            codes.append(0 if kind is None else 1 if not kind[0] else 3 if kind[1] else 2)
+        _KINDS[:] = [n, bytes(codes)]
+    return _KINDS[1]
+
+
+_KINDS: list[Any] = [-1, b""]  # [registered types when made, the table]
+
+
+def _record_ok(lim: RunLimits, rec: tuple[int, int, int, int]) -> bool:
+    t, r, cell, count = rec
+    kind = _record_kind(t)
+    if kind is None:
+        return False
     keyed, by_node = kind
     if keyed:
         if not (lim.nodes.__contains__(r) if by_node else lim.robot_ok(r)):
@@ -136,6 +162,16 @@ def check(msg: Any, lim: RunLimits) -> str | None:
         if recs is not None:
             if len(recs) > MAX_RECORDS:
                 return f"{len(recs)} manifest records"
+            # every record in one compiled pass: a lockstep tick's hundreds of records were a
+            # set lookup each, in a process whose caches the others empty (lockstep 100: the
+            # robots' CPU -6 %, README "Performance"); what it cannot read, and a bad record's
+            # message, are the Python path's below
+            if (
+                type(recs) is tuple
+                and fast.wire is not None
+                and fast.wire.records_ok(recs, _kinds_table(), lim.robots, lim.nodes, MAX_CELL_ID, MAX_COUNT)
+            ):
+                continue
             good = _GOOD.get(lim)
             if good is None or len(good) > GOOD_MAX:
                 if len(_GOOD) >= GOOD_RUNS_MAX:  # a process checks for one run; tests make many

@@ -43,7 +43,7 @@ class Inbox:
     def __init__(self, node: Any, s: Any, bus: Any):
         self.node, self.bus = node, bus
         self._wants_cache: dict[str, bool] = {}
-        self._wanted_cache: dict[Any, list[tuple[str, int]]] = {}
+        self._wanted_cache: dict[tuple[int, Any], tuple[Manifest, list[tuple[str, int]]]] = {}
         self._record_topic: dict[tuple[int, int], str | None] = {}  # (type, id) -> its topic, if wanted
         self._interest: dict[int, Any] = {}  # type id -> the robot ids of it this node may want
         self._area_ids: dict[frozenset[Any], frozenset[int]] = {}  # area -> its cell ids
@@ -109,7 +109,11 @@ class Inbox:
         """The (topic, count) entries of tick ``k``'s manifest this node subscribes to, in its
         area, in manifest order (cached: a small run has a handful of distinct manifests)."""
         area = self.area_for(k) if self.area_for is not None else None
-        w = self._wanted_cache.get((manifest, area))
+        # keyed by the manifest's identity, not its value: hashing a tuple of hundreds of
+        # records cost more than the walk saved; the codec hands out one tuple for the same
+        # bytes, and an entry holds its manifest, so the id is not another's while it is here
+        hit = self._wanted_cache.get((id(manifest), area))
+        w = hit[1] if hit is not None and hit[0] is manifest else None
         if w is None:
             ids = self._area_ids.get(area) if area is not None else None
             if area is not None and ids is None:
@@ -119,7 +123,7 @@ class Inbox:
             w = self._walk(manifest, ids)
             if len(self._wanted_cache) > WANTED_CACHE_MAX:
                 self._wanted_cache.clear()
-            self._wanted_cache[(manifest, area)] = w
+            self._wanted_cache[(id(manifest), area)] = (manifest, w)
         return w
 
     def _walk(self, manifest: Manifest, ids: frozenset[int] | None) -> list[tuple[str, int]]:

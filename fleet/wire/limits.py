@@ -84,7 +84,7 @@ def _kinds_table() -> bytes:
     """:func:`_record_kind` of every type id that fits the header's byte, as the compiled check
     reads it (0 no such type, 1 no id, 2 a robot id, 3 a node id); made again when a plug-in
     has registered a type since."""
-    n = len(m.registered_types())
+    n = m.type_count()
     if _KINDS[0] != n:
         codes = []
         for t in range(256):

@@ -394,6 +394,11 @@ def registered_types() -> list[type]:
     return [c.cls for _, c in sorted(_BY_ID.items())]
 
 
+def type_count() -> int:
+    """How many message types are registered (types are only ever added)."""
+    return len(_BY_ID)
+
+
 def type_by_id(type_id: int) -> type:
     """The message class of a type id; ``KeyError`` for an unknown one."""
     return _BY_ID[type_id].cls

@@ -204,6 +204,44 @@ def test_the_compiled_decoder_takes_only_bytes_and_leaks_nothing():
     assert after - before < 10_000  # bytes; a leaked message a call would be ~2 MB
 
 
+_I64 = st.integers(-(2**63), 2**63 - 1)
+_RECORD = st.tuples(st.one_of(st.integers(-3, 300), _I64), st.integers(-3, 40), st.one_of(st.just(-1), _I64), st.integers(0, 9))
+
+
+@needs_wire
+@settings(max_examples=300, deadline=None)
+@given(st.lists(_RECORD, max_size=60), st.integers(0, 3))
+def test_manifest_records_decode_as_struct_does_and_repeat_as_the_same_tuples(records, repeats):
+    """``records(buf)`` is ``tuple(struct.iter_unpack("<qqqq", buf))``, and a record it has
+    seen before comes back as the very tuple it gave then (a manifest's records repeat)."""
+    buf = b"".join(struct.pack("<qqqq", *r) for r in records)
+    first = W.records(buf)
+    assert first == tuple(struct.iter_unpack("<qqqq", buf)) and all(type(r) is tuple for r in first)
+    for _ in range(repeats):
+        again = W.records(buf)
+        assert again == first and all(a is b for a, b in zip(again, first))
+
+
+@needs_wire
+def test_manifest_records_survive_the_table_emptying_and_refuse_a_partial_record():
+    """More distinct records than the table keeps: every one still decodes right (the table
+    empties itself when half full, mid-manifest too); a buffer not of whole records is refused."""
+    records = [(1, i, i * 7919, 1) for i in range(10_000)]
+    buf = b"".join(struct.pack("<qqqq", *r) for r in records)
+    for _ in range(3):
+        assert W.records(buf) == tuple(records)
+    with pytest.raises(ValueError):
+        W.records(buf[:-1])
+    assert W.records(b"") == ()
+    tracemalloc.start()
+    before = tracemalloc.get_traced_memory()[0]
+    for _ in range(200):
+        W.records(buf)
+    after = tracemalloc.get_traced_memory()[0]
+    tracemalloc.stop()
+    assert after - before < 2_000_000  # bytes; the table holds at most 2,048 records, ~0.3 MB
+
+
 @needs_wire
 def test_a_decoder_refuses_a_layout_it_cannot_read():
     for args in [

@@ -17,6 +17,10 @@
  *   drain(sub, out, budget, routes, slow, put[, count])
  *                                         Bus._take: a subscriber's samples through their keys'
  *                                         Routes, or slow(sample) where there is none or it says None
+ *   records(buf)                          the records of a manifest, buf holding 32-byte
+ *                                         little-endian int64 quadruples: a tuple of 4-tuples of
+ *                                         ints, as struct.iter_unpack("<qqqq", buf) gives, with
+ *                                         each record seen before given as the same tuple
  *   records_ok(recs, kinds, robots, nodes, max_cell, max_count)
  *                                         fleet.wire.limits: True if every manifest record is
  *                                         one _record_ok accepts, False if one is not, None if it
@@ -694,6 +698,78 @@ static PyObject *drain(PyObject *self, PyObject *args) {
 
 /* ------------------------------------------------------------------ manifest records */
 
+/* A lockstep tick's manifest lists hundreds of records, nearly all of them the same as the
+ * tick before (every robot's truth and telemetry, a simulator state in the cell it was in):
+ * decoded afresh they were hundreds of new tuples a tick in every node. Each distinct record
+ * is kept here once, in an open-addressing table emptied when half full. */
+#define REC_BYTES 32
+#define REC_CAP 4096
+typedef struct {
+    long long k[4];
+    PyObject *t; /* the record's tuple; NULL: a free slot */
+} rec_slot;
+static rec_slot rec_table[REC_CAP];
+static Py_ssize_t rec_used = 0;
+
+static void rec_clear(void) {
+    for (Py_ssize_t i = 0; i < REC_CAP; i++) Py_CLEAR(rec_table[i].t);
+    rec_used = 0;
+}
+
+static size_t rec_slot_of(const long long *k) {
+    uint64_t h = 0x9E3779B97F4A7C15ULL;
+    for (int j = 0; j < 4; j++) {
+        h ^= (uint64_t)k[j];
+        h *= 0xBF58476D1CE4E5B9ULL;
+        h ^= h >> 31;
+    }
+    return (size_t)(h & (REC_CAP - 1));
+}
+
+static PyObject *records(PyObject *self, PyObject *args) {
+    Py_buffer b;
+    if (!PyArg_ParseTuple(args, "y*", &b)) return NULL;
+    if (b.len % REC_BYTES) {
+        PyBuffer_Release(&b);
+        PyErr_SetString(PyExc_ValueError, "records: the buffer is not a whole number of records");
+        return NULL;
+    }
+    Py_ssize_t n = b.len / REC_BYTES;
+    PyObject *out = PyTuple_New(n);
+    if (out == NULL) {
+        PyBuffer_Release(&b);
+        return NULL;
+    }
+    const uint8_t *p = (const uint8_t *)b.buf;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        long long k[4];
+        memcpy(k, p + i * REC_BYTES, REC_BYTES); /* the wire is little-endian, as this host is */
+        size_t j = rec_slot_of(k);
+        while (rec_table[j].t != NULL && memcmp(rec_table[j].k, k, REC_BYTES) != 0) j = (j + 1) & (REC_CAP - 1);
+        PyObject *t = rec_table[j].t;
+        if (t == NULL) {
+            t = Py_BuildValue("(LLLL)", k[0], k[1], k[2], k[3]);
+            if (t == NULL) {
+                Py_DECREF(out);
+                PyBuffer_Release(&b);
+                return NULL;
+            }
+            if (rec_used >= REC_CAP / 2) { /* the tuples already in out keep their references */
+                rec_clear();
+                j = rec_slot_of(k);
+            }
+            memcpy(rec_table[j].k, k, REC_BYTES);
+            rec_table[j].t = Py_NewRef(t);
+            rec_used++;
+        } else {
+            Py_INCREF(t);
+        }
+        PyTuple_SET_ITEM(out, i, t);
+    }
+    PyBuffer_Release(&b);
+    return out;
+}
+
 /* fleet.wire.limits._record_ok over a whole manifest in one pass, without hashing a record:
  * kinds[t] for a type id t < 256 is 0 (no such type), 1 (a topic without an id: the id must
  * be -1), 2 (keyed by a robot id: 0 <= id < robots) or 3 (keyed by a node id: in nodes); a
@@ -754,6 +830,8 @@ static PyMethodDef methods[] = {
     {"sign", sign, METH_VARARGS, "sign(secret, key, payload, stamp): the sample's 16-byte keyed BLAKE2b signature."},
     {"verify", verify, METH_VARARGS,
      "verify(secret, key, payload, att): att without its signature if that is the sample's, else None."},
+    {"records", records, METH_VARARGS,
+     "records(buf): the 4-tuples of ints of buf's 32-byte records, each record seen before as the same tuple."},
     {"records_ok", records_ok, METH_VARARGS,
      "records_ok(recs, kinds, robots, nodes, max_cell, max_count): every manifest record good (True), one not (False), cannot tell (None)."},
     {"drain", drain, METH_VARARGS,

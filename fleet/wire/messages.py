@@ -131,6 +131,11 @@ class _Codec:
         # (hundreds of records, every node decodes it every tick) is the same for many ticks,
         # and one tuple for all of them also makes the receivers' caches keyed on it hit
         self.tails: dict[bytes, tuple[Any, ...]] = {}
+        # records of four int64 (a manifest's) decoded in C, each record seen before given as
+        # the same tuple: most of a tick's hundreds are the tick before's (fleet/wire/_wire.c)
+        self.records = (
+            fast.wire.records if fast.wire is not None and self.tail is not None and self.rec.format == "<qqqq" else None
+        )
         # a fixed-length type decoded in one C call where the extension is built
         # (fleet/wire/fast.py): it accepts only what decode() below accepts; None otherwise
         self.fast = (
@@ -184,7 +189,7 @@ class _Codec:
         tail = data[n:]
         recs = self.tails.get(tail)
         if recs is None:
-            recs = tuple(self.rec.iter_unpack(tail)) if count else ()
+            recs = (self.records(tail) if self.records is not None else tuple(self.rec.iter_unpack(tail))) if count else ()
             if self.rec_float_idx:  # a manifest has none: its hundreds of records are not walked
                 for r in recs:
                     for i in self.rec_float_idx:

@@ -381,12 +381,12 @@ def render(report: dict[str, Any]) -> str:
             f"equivalence ({e['robots']} robots, {e['duration_s']:g} s, loss {e['loss']:g}, latency {e['latency_ms']:g} ms): "
             f"zenoh {e['zenoh_sha256'][:16]} inproc {e['inproc_sha256'][:16]} -> {'identical' if e['identical'] else 'DIFFERENT'}\n"
         )
-    out.append(
+    header = (
         "| clock | robots | onboard | wire | services nice | processes | real-time factor (range) | deadline misses | max lateness ms "
         "| service ticks late | truth lag s | camera fix age s | ticks on dead reckoning | robot-robot contacts | launch to first tick s "
         "| robot CPU s/sim s (range) | robot in tick() | robot RSS MB | robot PSS MB | launcher CPU s/sim s | crashed | load avg |"
     )
-    out.append("|---" * 22 + "|")
+    out += [header, "|---" * (header.count("|") - 1) + "|"]
     span = lambda x, k, f: "" if len(x.get("repeats", ())) < 2 else f" ({x[k + '_range'][0]:{f}}-{x[k + '_range'][1]:{f}})"  # noqa: E731
     cut = lambda x: f", {x['cut_short_runs']} cut short" if x.get("cut_short_runs") else ""  # noqa: E731
     for x in report["rows"]:

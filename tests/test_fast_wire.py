@@ -19,8 +19,9 @@ from procs import Sample
 
 from fleet import plugins
 from fleet.runtime import transport as tr
-from fleet.wire import fast
+from fleet.wire import fast, limits
 from fleet.wire import messages as m
+from fleet.wire import runtime as rt
 
 plugins.load()
 W = fast.wire
@@ -240,6 +241,38 @@ def test_manifest_records_survive_the_table_emptying_and_refuse_a_partial_record
     after = tracemalloc.get_traced_memory()[0]
     tracemalloc.stop()
     assert after - before < 2_000_000  # bytes; the table holds at most 2,048 records, ~0.3 MB
+
+
+LIM = limits.RunLimits(robots=10, ticks=200, nodes=frozenset({-1, 0, 1, *range(2, 12)}))
+_EDGE = st.sampled_from([-(2**63), -2, -1, 0, 1, 9, 10, 11, limits.MAX_CELL_ID, limits.MAX_CELL_ID + 1, limits.MAX_COUNT])
+_ID = st.one_of(st.integers(-3, 300), _EDGE)
+
+
+@needs_wire
+@settings(max_examples=500, deadline=None)
+@given(st.lists(st.tuples(st.one_of(st.sampled_from([c.TYPE for c in m.registered_types()]), _ID), _ID, _ID, _ID), max_size=8))
+def test_the_compiled_record_check_is_record_ok(records):
+    """The manifest records' compiled check (``records_ok``) says what ``_record_ok`` says of
+    them all: any type id, robot or node id, cell and count, at and beyond every bound."""
+    got = W.records_ok(tuple(records), limits._kinds_table(), LIM.robots, LIM.nodes, limits.MAX_CELL_ID, limits.MAX_COUNT)
+    assert got is all(limits._record_ok(LIM, r) for r in records)
+
+
+@needs_wire
+def test_the_compiled_record_check_leaves_what_it_cannot_read_to_python():
+    """Records that are not 4-tuples of 64-bit ints: ``None``, and check() still refuses or
+    accepts them as the Python path does."""
+    ok = (m.SimState.TYPE, 7, -1, 1)
+    args = (limits._kinds_table(), LIM.robots, LIM.nodes, limits.MAX_CELL_ID, limits.MAX_COUNT)
+    for odd in [
+        (m.SimState.TYPE, 2**64, -1, 1),
+        [m.SimState.TYPE, 7, -1, 1],
+        (m.SimState.TYPE, 7, -1),
+        (m.SimState.TYPE, True, -1, 1),
+    ]:
+        assert W.records_ok((ok, odd), *args) is None
+    assert "manifest record" in limits.check(rt.Tick(1, False, 0.0, 1.0, (ok, (m.SimState.TYPE, 2**64, -1, 1))), LIM)
+    assert limits.check(rt.Tick(1, False, 0.0, 1.0, (ok, (m.SimState.TYPE, True, -1, 1))), LIM) is None  # True == 1
 
 
 @needs_wire

@@ -23,7 +23,7 @@ from test_runtime_process import launched
 
 from fleet import plugins
 from fleet.runtime import transport as tr
-from fleet.wire import fast, limits
+from fleet.wire import limits
 from fleet.wire import messages as m
 from fleet.wire import runtime as rt
 
@@ -76,39 +76,6 @@ def test_a_manifest_names_only_real_types_robots_and_cells(records):
     if limits.check(tick, LIM) is None:
         for t, r, _, _ in tick.manifest:
             rt.manifest_topic(t, r)  # would raise KeyError for an unknown type
-
-
-_EDGE = st.sampled_from([-(2**63), -2, -1, 0, 1, 9, 10, 11, limits.MAX_CELL_ID, limits.MAX_CELL_ID + 1, limits.MAX_COUNT])
-_ID = st.one_of(st.integers(-3, 300), _EDGE)
-
-
-@settings(max_examples=500, deadline=None)
-@given(st.lists(st.tuples(st.one_of(st.sampled_from([c.TYPE for c in TYPES]), _ID), _ID, _ID, _ID), max_size=8))
-def test_the_compiled_record_check_is_record_ok(records):
-    """The manifest records' compiled check (``records_ok``) says what ``_record_ok`` says of
-    them all: any type id, robot or node id, cell and count, at and beyond every bound."""
-    if fast.wire is None:
-        pytest.skip("the compiled wire is not built")
-    got = fast.wire.records_ok(tuple(records), limits._kinds_table(), LIM.robots, LIM.nodes, limits.MAX_CELL_ID, limits.MAX_COUNT)
-    assert got is all(limits._record_ok(LIM, r) for r in records)
-
-
-def test_the_compiled_record_check_leaves_what_it_cannot_read_to_python():
-    """Records that are not 4-tuples of 64-bit ints: ``None``, and check() still refuses or
-    accepts them as the Python path does."""
-    if fast.wire is None:
-        pytest.skip("the compiled wire is not built")
-    ok = (m.SimState.TYPE, 7, -1, 1)
-    args = (limits._kinds_table(), LIM.robots, LIM.nodes, limits.MAX_CELL_ID, limits.MAX_COUNT)
-    for odd in [
-        (m.SimState.TYPE, 2**64, -1, 1),
-        [m.SimState.TYPE, 7, -1, 1],
-        (m.SimState.TYPE, 7, -1),
-        (m.SimState.TYPE, True, -1, 1),
-    ]:
-        assert fast.wire.records_ok((ok, odd), *args) is None
-    assert "manifest record" in limits.check(rt.Tick(1, False, 0.0, 1.0, (ok, (m.SimState.TYPE, 2**64, -1, 1))), LIM)
-    assert limits.check(rt.Tick(1, False, 0.0, 1.0, (ok, (m.SimState.TYPE, True, -1, 1))), LIM) is None  # True == 1
 
 
 def test_out_of_run_ids_and_ticks_are_refused():

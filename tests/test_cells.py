@@ -51,6 +51,21 @@ def test_area_holds_every_sender_in_range_while_within_the_margin(ax, ay, r, mg,
         assert len(a.cells) <= min(side, cells.MAX_AREA_SIDE) ** 2
 
 
+def test_the_area_leaves_out_the_corner_cells_no_sender_in_range_reaches():
+    """Cells of one radio range (8 m, 1 m margin): near a cell corner the square of half-side
+    9 m meets 16 cells, of which the 4 corner ones are 11.3 m from the anchor at their
+    nearest, beyond the 9.41 m any sender within range of a receiver within the margin can be:
+    12 cells; near a cell centre the 9 of the square (each within 5.7 m). And the receiver
+    anywhere on the margin's square (its corners too) still hears every cell in range."""
+    corner = cells.area(16.01, 16.01, 8.0, 1.0, 8.0)
+    assert len(cells.square(16.01, 16.01, 9.0, 8.0)) == 16 and len(corner.cells) == 12
+    assert (0, 0) not in corner.cells and (1, 1) in corner.cells
+    assert len(cells.area(12.0, 12.0, 8.0, 1.0, 8.0).cells) == 9
+    for dx in (-1.0, 0.0, 1.0):
+        for dy in (-1.0, 0.0, 1.0):
+            assert cells.covers(corner, 16.01 + dx, 16.01 + dy, 8.0)
+
+
 def test_a_range_of_many_cells_is_every_cell_without_building_them():
     """``fleet impair --range-m 1e6`` with 8 m cells: an area of every cell (None), at once,
     instead of a set of 6e10 cells (the robots filled their memory building it)."""

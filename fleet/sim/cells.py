@@ -4,7 +4,8 @@ The arena is cut into square cells of side ``cell_m``. A *spatial* message (a ro
 simulator state) is published under its sender's cell, taken from the true position in its
 emulation header: the position the radio's range gate uses (:mod:`fleet.sim.radio`). A
 receiver subscribes to the cells of its :class:`Area`: every cell that meets the square of
-half-side ``range_m + margin_m`` around the area's *anchor*.
+half-side ``range_m + margin_m`` around the area's *anchor* and the disk that holds every
+point within range of a receiver within the margin (:func:`area`).
 
 Coverage. While the receiver is within ``margin_m`` (max-norm) of its anchor, every sender
 within ``range_m`` of it lies in a cell of the area, so the area never hides a message the
@@ -69,12 +70,33 @@ class Area:
     cells: frozenset[Cell] | None
 
 
+def meets_disk(c: Cell, x: float, y: float, radius_m: float, cell_m: float) -> bool:
+    """True if cell ``c`` has a point within ``radius_m`` of ``(x, y)`` (its nearest point)."""
+    dx = max(c[0] * cell_m - x, 0.0, x - (c[0] + 1) * cell_m)
+    dy = max(c[1] * cell_m - y, 0.0, y - (c[1] + 1) * cell_m)
+    return math.hypot(dx, dy) <= radius_m
+
+
+def disk(x: float, y: float, radius_m: float, cell_m: float) -> frozenset[Cell]:
+    """Every cell that meets the disk of radius ``radius_m`` centred on ``(x, y)``."""
+    return frozenset(c for c in square(x, y, radius_m, cell_m) if meets_disk(c, x, y, radius_m, cell_m))
+
+
+DISK_SLACK = 1e-9  # relative: the area's disk a hair wider than coverage needs, for rounding
+
+
 def area(x: float, y: float, range_m: float, margin_m: float, cell_m: float) -> Area:
-    """The area anchored at ``(x, y)``."""
+    """The area anchored at ``(x, y)``: the cells that meet both the square of half-side
+    ``range_m + margin_m`` and the disk of radius ``range_m + margin_m * sqrt(2)`` (a receiver
+    within ``margin_m``, max-norm, of the anchor is at most ``margin_m * sqrt(2)`` from it, so
+    every sender within range of it lies in both). The disk leaves out the square's corner
+    cells: with cells of one radio range, 12 cells instead of 16 where the anchor is near a
+    cell corner, and 9 where it is near a centre."""
     half = range_m + margin_m
     if span(x, y, half, cell_m) > MAX_AREA_SIDE:
         return Area(x, y, range_m, None)
-    return Area(x, y, range_m, square(x, y, half, cell_m))
+    radius = (range_m + margin_m * math.sqrt(2.0)) * (1.0 + DISK_SLACK)
+    return Area(x, y, range_m, frozenset(c for c in square(x, y, half, cell_m) if meets_disk(c, x, y, radius, cell_m)))
 
 
 def follow(a: Area | None, x: float, y: float, range_m: float, margin_m: float, cell_m: float) -> Area:
@@ -87,4 +109,4 @@ def follow(a: Area | None, x: float, y: float, range_m: float, margin_m: float, 
 
 def covers(a: Area, x: float, y: float, cell_m: float) -> bool:
     """True if every point within ``a.range_m`` of ``(x, y)`` lies in a cell of ``a``."""
-    return a.cells is None or square(x, y, a.range_m, cell_m) <= a.cells
+    return a.cells is None or disk(x, y, a.range_m, cell_m) <= a.cells

@@ -185,6 +185,17 @@ def test_quick_runs_every_benchmark_and_its_ratios_come_from_its_numbers(quick):
         assert f["values"] == [statistics.fmean(run["cpu_per_sim_s"]) for run in row["runs"]["floor"]]
         assert len(row["runs"]["floor"][0]["cpu_per_sim_s"]) == row["robots"]
         assert row["emulator_over_floor"] == approx(e["median"] / f["median"])
+    assert [row["robots"] for row in fl["lockstep_rows"]] == [row["robots"] for row in fl["rows"]]
+    for row in fl["lockstep_rows"]:  # the lockstep floor: every tick completed, its RTF from its own wall time
+        fr, er = row["floor_real_time_factor"], row["emulator_real_time_factor"]
+        assert _spread_ok(fr) and _spread_ok(er)
+        for run in row["runs"]["floor"]:
+            assert run["clock"] == "lockstep" and len(run["cpu_per_sim_s"]) == row["robots"]
+            assert run["real_time_factor"] == approx(run["sim_s"] / run["wall_s"]) and run["received_per_tick"] > 0
+        assert fr["values"] == [run["real_time_factor"] for run in row["runs"]["floor"]]
+        assert row["floor_over_emulator_rtf"] == approx(fr["median"] / er["median"])
+        f, e = row["floor_cpu_per_sim_s"], row["emulator_cpu_per_sim_s"]
+        assert f["median"] > 0 and row["emulator_over_floor"] == approx(e["median"] / f["median"])
     p = fl["parts"]
     assert p["profiles"] >= 1 and set(p["cpu_per_sim_s"]) == {
         "control",
@@ -243,6 +254,7 @@ def test_help(sub, capsys):
         ["scale", "--services-nice", "0,20"],
         ["scale", "--services-nice", "5,5"],
         ["floor", "--sizes", "0"],
+        ["floor", "--clocks", "lockstep,lockstep"],
         ["latency", "--pings", "3"],
         ["overhead", "--repeats", "x"],
         ["inproc", "--json", "{a_file}/report.json"],  # refused before minutes of measuring

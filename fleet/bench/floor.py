@@ -14,6 +14,14 @@ nothing. The bench process (in a subprocess of its own) is the router and publis
 fix for every robot on its key at the positioning service's rate, as the other two nodes would.
 ``N`` floor processes run at once, placed where the fleet of ``fleet bench scale`` starts.
 
+The *lockstep floor* is the same processes on the lockstep clock's pattern: the bench process
+is the coordinator too (as the launcher is), it publishes tick ``k`` (a payload of the size
+the emulator's tick has at ``N`` robots: its manifest of every robot's records) and, when
+every floor robot's ``Done`` of tick ``k`` is in, tick ``k + 1``; on tick ``k`` a floor robot
+reads what has arrived, publishes what a robot publishes and its ``Done`` (every sample with
+``BLOCK``, as a lockstep node), and waits for nothing else. Its RTF is how fast a lockstep
+run of ``N`` processes over this router can go on this machine with no emulator in it.
+
 Beside it, in the same run of the command: the emulator's real robot processes at the same
 ``N`` in real time (``fleet bench scale``'s scenario), their CPU split per thread from
 ``/proc`` (the Python thread, Zenoh's threads), and a cProfile of a few robot processes of
@@ -28,6 +36,7 @@ Numbers are CPU seconds per robot per simulated second (1.0 = one core busy), me
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -57,12 +66,12 @@ PARTS = ("control", "decode/encode", "signing", "zenoh calls", "compiled receivi
 # ----------------------------------------------------------------------------- one floor run
 
 
-def _congestion(topic: str) -> Any:
-    """Zenoh's congestion control for ``topic`` as a realtime node publishes it."""
+def _congestion(topic: str, clock: str = "realtime") -> Any:
+    """Zenoh's congestion control for ``topic`` as a node of ``clock`` publishes it."""
     from fleet.runtime import transport
     from fleet.wire import messages as m
 
-    return transport.congestion_control(m.type_of(topic), lossy=True)
+    return transport.congestion_control(m.type_of(topic), lossy=clock == "realtime")
 
 
 def _cpu_s() -> float:
@@ -74,6 +83,7 @@ def _payloads(n: int) -> dict[str, Any]:
     """Payloads of the sizes the robot's messages encode to (the real codec), and the poses."""
     from fleet import plugins
     from fleet.wire import messages as m
+    from fleet.wire import runtime as rt
 
     plugins.load()
     return {
@@ -83,13 +93,39 @@ def _payloads(n: int) -> dict[str, Any]:
         "stats": m.encode(m.RadioStats(0, 20, 10, 30, 28, 1, 1, 0, 0, ((0, 28), (50, 0), (100, 0)))),
         "target": m.encode(m.TargetState(2, 0.1, 1.0, 1.0, 0.5, 1.0, 0.0)),
         "poses": [m.encode(m.PoseFix(i, 2, 0.1, 0.05, 1.0, 1.0, 0.5, 0.01, 0.01, 3)) for i in range(n)],
+        "done": m.encode(
+            rt.Done(0, 2, False, ((m.SimState.TYPE, 0, 1, 1), (m.Truth.TYPE, 0, -1, 1), (m.Telemetry.TYPE, 0, -1, 1)))
+        ),
     }
 
 
+def _tick_payloads(n: int, cells_of: list[int]) -> dict[tuple[bool, bool, bool], bytes]:
+    """The lockstep tick's payload by what tick ``k - 1`` held (simulator states, fixes,
+    radio statistics): a manifest of the records the emulator's would list at ``n`` robots."""
+    from fleet.wire import messages as m
+    from fleet.wire import runtime as rt
+
+    out = {}
+    for sims in (False, True):
+        for fixes in (False, True):
+            for stats in (False, True):
+                recs = [(m.TargetState.TYPE, -1, -1, 1)]
+                for i in range(n):
+                    recs += [(m.Truth.TYPE, i, -1, 1), (m.Telemetry.TYPE, i, -1, 1)]
+                    recs += [(m.SimState.TYPE, i, cells_of[i], 1)] if sims else []
+                    recs += [(m.PoseFix.TYPE, i, -1, 1)] if fixes else []
+                    recs += [(m.RadioStats.TYPE, i, -1, 1)] if stats else []
+                out[(sims, fixes, stats)] = m.encode(rt.Tick(1, False, 0.0, 1.0, rt.merge([tuple(recs)])))
+    return out
+
+
 def _floor_robot(
-    i: int, endpoint: str, run: str, cell: Any, area: Any, ticks: int, s: Any, pay: dict[str, bytes], out: Path
+    i: int, endpoint: str, run: str, cell: Any, area: Any, ticks: int, s: Any, pay: dict[str, Any], out: Path, clock: str
 ) -> None:
-    """One floor process (forked): a robot's pattern, no control; writes its numbers to ``out``."""
+    """One floor process (forked): a robot's pattern, no control; writes its numbers to ``out``.
+    ``realtime``: each tick at its wall-clock time from the epoch the coordinator sends;
+    ``lockstep``: each tick when the coordinator's tick comes, then its ``Done`` (it reads what
+    has arrived and does not wait for the tick's inputs: a floor waits for nothing it need not)."""
     from fleet.runtime import die_with_parent, host
 
     os.environ["ZENOH_RUNTIME"] = host.NODE_ZENOH_RUNTIME
@@ -114,52 +150,143 @@ def _floor_robot(
 
         subs = [into_queue(keys.subscriber_key(run, keys.ROBOT_SIM, c)) for c in sorted(area)]
         subs += [into_queue(keys.key(run, t)) for t in (keys.TARGET, keys.POSE.format(robot_id=i), keys.IMPAIR)]
-        clock = z.declare_subscriber(keys.key(run, keys.CLOCK_TICK), zenoh.handlers.FifoChannel(transport.FIFO_CAPACITY))
+        sub_clock = z.declare_subscriber(keys.key(run, keys.CLOCK_TICK), zenoh.handlers.FifoChannel(transport.FIFO_CAPACITY))
         token = z.liveliness().declare_token(keys.liveliness_key(run, f"robot/{i}"))
 
-        def pub(topic: str, c: Any = None) -> Any:  # with the congestion control a realtime node gives it
-            return z.declare_publisher(keys.data_key(run, topic, c), congestion_control=_congestion(topic))
+        def pub(topic: str, c: Any = None) -> Any:  # with the congestion control a node of this clock gives it
+            return z.declare_publisher(keys.data_key(run, topic, c), congestion_control=_congestion(topic, clock))
 
         p_sim = pub(keys.sim(i), cell)
         p_truth = pub(keys.TRUTH.format(robot_id=i))
         p_tel = pub(keys.TELEMETRY.format(robot_id=i))
         p_stats = pub(keys.STATS.format(robot_id=i))
+        p_done = pub(keys.CLOCK_DONE.format(robot_id=i)) if clock == "lockstep" else None
         (out.parent / f"ready-{i}").touch()
-        (epoch,) = struct.unpack("<d", clock.recv().payload.to_bytes())
         tag = bytes(TAG_BYTES)
-        received = misses = 0
-        while time.time() < epoch:
-            time.sleep(max(0.0, epoch - time.time()))
-        c0, w0 = _cpu_s(), time.time()
-        for k in range(ticks):
-            due = epoch + k * tick_s
-            if (wait := due - time.time()) > 0:
-                time.sleep(wait)
+
+        def tick(k: int) -> int:
+            """Tick ``k``: read every sample that has arrived, publish what a robot does; how many read."""
+            got = 0
             for _ in range(data.qsize()):
                 sample = data.get_nowait()
                 sample.payload.to_bytes()
-                att = sample.attachment
-                if att is not None:
+                if (att := sample.attachment) is not None:
                     att.to_bytes()
-                received += 1
+                got += 1
             att = struct.pack("<q", k) + tag
-            k1 = k + 1
-            if k1 % radio_every == 0:
+            if (k + 1) % radio_every == 0:
                 p_sim.put(pay["sim"], attachment=att)
             p_truth.put(pay["truth"], attachment=att)
             p_tel.put(pay["telemetry"], attachment=att)
-            if k1 % stats_every == 0:
+            if (k + 1) % stats_every == 0:
                 p_stats.put(pay["stats"], attachment=att)
-            if time.time() > due + tick_s:
-                misses += 1
-        cpu, wall = _cpu_s() - c0, time.time() - w0
+            if p_done is not None:
+                p_done.put(pay["done"], attachment=att)
+            return got
+
+        received = misses = ran = 0
+        if p_done is not None:
+            c0 = w0 = None
+            while True:
+                t = sub_clock.recv()
+                t.payload.to_bytes()
+                att = t.attachment.to_bytes()
+                k, final = LOCKSTEP_STAMP.unpack_from(att)
+                if final:
+                    break
+                if k < 0:  # the coordinator's roll call: answer each
+                    p_done.put(pay["done"], attachment=att)
+                    continue
+                if c0 is None:
+                    c0, w0 = _cpu_s(), time.time()
+                received += tick(k)
+                ran += 1
+            cpu, wall = (_cpu_s() - c0, time.time() - w0) if c0 is not None and w0 is not None else (0.0, 0.0)
+        else:
+            (epoch,) = struct.unpack("<d", sub_clock.recv().payload.to_bytes())
+            while time.time() < epoch:
+                time.sleep(max(0.0, epoch - time.time()))
+            c0, w0 = _cpu_s(), time.time()
+            for k in range(ticks):
+                due = epoch + k * tick_s
+                if (wait := due - time.time()) > 0:
+                    time.sleep(wait)
+                received += tick(k)
+                misses += time.time() > due + tick_s
+            cpu, wall, ran = _cpu_s() - c0, time.time() - w0, ticks
         token.undeclare()
-    out.write_text(json.dumps({"cpu_s": cpu, "wall_s": wall, "received": received, "ticks": ticks, "misses": misses}))
+    out.write_text(json.dumps({"cpu_s": cpu, "wall_s": wall, "received": received, "ticks": max(ran, 1), "misses": misses}))
 
 
-def run_floor(n: int, duration_s: float, tmp: Path) -> dict[str, Any]:
-    """``n`` floor processes for ``duration_s`` (run in a process of its own: it forks before
-    it opens any Zenoh session); their numbers and the router's."""
+LOCKSTEP_STAMP = struct.Struct("<q?")  # the floor's lockstep tick: its number and whether it is the last
+HELLO_S = 0.05  # the coordinator's roll call (tick -1) goes out this often until every floor robot answered
+
+
+def _coordinate(
+    z: Any, run: str, n: int, ticks: int, s: Any, pay: dict[str, Any], tick_pay: dict[Any, bytes]
+) -> tuple[float, float]:
+    """The lockstep floor's coordinator, on the router's session (as the launcher's clock is):
+    a roll call until every robot answered, then each tick, the target and (at the positioning
+    service's rate) every robot's fix, and the next tick once every robot's ``Done`` is here;
+    the collector's subscribers to the robots' truth and telemetry read what they hear. The
+    wall time from tick 0 to the last ``Done`` and this process's CPU over it."""
+    import zenoh
+
+    from fleet.wire import keys
+
+    done: queue.SimpleQueue[Any] = queue.SimpleQueue()
+    heard: queue.SimpleQueue[Any] = queue.SimpleQueue()
+    subs = [z.declare_subscriber(keys.key(run, keys.CLOCK_DONE_ALL), zenoh.handlers.Callback(done.put, indirect=False))]
+    for pat in (keys.ROBOT_TRUTH, keys.ROBOT_TELEMETRY):
+        subs.append(z.declare_subscriber(keys.key(run, pat), zenoh.handlers.Callback(heard.put, indirect=False)))
+    blk = zenoh.CongestionControl.BLOCK
+    p_tick = z.declare_publisher(keys.key(run, keys.CLOCK_TICK), congestion_control=blk)
+    p_target = z.declare_publisher(keys.key(run, keys.TARGET), congestion_control=blk)
+    p_poses = [z.declare_publisher(keys.key(run, keys.POSE.format(robot_id=i)), congestion_control=blk) for i in range(n)]
+    tag = bytes(TAG_BYTES)
+    answered: set[str] = set()
+    deadline = time.monotonic() + READY_TIMEOUT_S
+    while len(answered) < n:
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"floor: only {len(answered)} of {n} processes answered the roll call")
+        p_tick.put(tick_pay[(False, False, False)], attachment=LOCKSTEP_STAMP.pack(-1, False) + tag)
+        with contextlib.suppress(queue.Empty):
+            while True:
+                answered.add(str(done.get(timeout=HELLO_S).key_expr))
+    time.sleep(HELLO_S)  # the last answers of the roll call
+    while not done.empty():
+        done.get_nowait()
+    radio_every = max(1, round(s.radio.period_s / s.run.tick_s))
+    stats_every = max(1, round(1.0 / s.run.tick_s))
+    every = max(1, round(1.0 / (s.positioning.rate_hz * s.run.tick_s)))
+    att = bytes(STAMP_BYTES + TAG_BYTES)
+    c0, w0 = _cpu_s(), time.time()
+    for k in range(ticks):
+        was = (k % radio_every == 0 and k > 0, k > 0 and (k - 1) % every == 0, k % stats_every == 0 and k > 0)
+        p_tick.put(tick_pay[was], attachment=LOCKSTEP_STAMP.pack(k, False) + tag)
+        p_target.put(pay["target"], attachment=att)
+        if k % every == 0:
+            for pub, payload in zip(p_poses, pay["poses"]):
+                pub.put(payload, attachment=att)
+        got = 0
+        while got < n:  # this tick's (a late answer to the roll call is not)
+            d = done.get(timeout=READY_TIMEOUT_S)
+            d.payload.to_bytes()
+            got += struct.unpack_from("<q", d.attachment.to_bytes())[0] == k
+        while not heard.empty():
+            sample = heard.get_nowait()
+            sample.payload.to_bytes()
+            sample.attachment.to_bytes()
+    wall, cpu = time.time() - w0, _cpu_s() - c0
+    p_tick.put(tick_pay[(False, False, False)], attachment=LOCKSTEP_STAMP.pack(ticks, True) + tag)
+    for sub in subs:
+        sub.undeclare()
+    return wall, cpu
+
+
+def run_floor(n: int, duration_s: float, tmp: Path, clock: str = "realtime") -> dict[str, Any]:
+    """``n`` floor processes for ``duration_s`` of ``clock`` (run in a process of its own: it
+    forks before it opens any Zenoh session); their numbers and the router's."""
     from fleet import scenario
     from fleet.nodes.robot import initial_poses
     from fleet.sim import cells
@@ -177,6 +304,7 @@ def run_floor(n: int, duration_s: float, tmp: Path) -> dict[str, Any]:
     outs = [tmp / f"floor-{i}.json" for i in range(n)]
     pids = []
     try:
+        cell_ids = [cells.cell_id(cells.cell_of(x, y, rs.cell_m)) if rs.cell_m > 0 else -1 for x, y, _ in poses]
         for i, (x, y, _) in enumerate(poses):
             cell = cells.cell_of(x, y, rs.cell_m) if rs.cell_m > 0 else None
             area = cells.area(x, y, rs.range_m, rs.cell_margin_m, rs.cell_m).cells if rs.cell_m > 0 else [None]
@@ -184,7 +312,7 @@ def run_floor(n: int, duration_s: float, tmp: Path) -> dict[str, Any]:
             if pid == 0:
                 code = 1
                 try:
-                    _floor_robot(i, endpoint, run, cell, area, ticks, s, pay, outs[i])
+                    _floor_robot(i, endpoint, run, cell, area, ticks, s, pay, outs[i], clock)
                     code = 0
                 finally:
                     os._exit(code)
@@ -197,6 +325,24 @@ def run_floor(n: int, duration_s: float, tmp: Path) -> dict[str, Any]:
                 if time.monotonic() > deadline:
                     raise RuntimeError(f"floor: only some of {n} processes got ready")
                 time.sleep(0.05)
+            if clock == "lockstep":
+                wall, router_cpu = _coordinate(z, run, n, ticks, s, pay, _tick_payloads(n, cell_ids))
+                for pid in pids:
+                    os.waitpid(pid, 0)
+                pids = []
+                rows = [json.loads(p.read_text()) for p in outs]
+                sim_s = ticks * s.run.tick_s
+                return {
+                    "robots": n,
+                    "clock": clock,
+                    "sim_s": sim_s,
+                    "wall_s": wall,
+                    "real_time_factor": sim_s / wall,
+                    "cpu_per_sim_s": [r["cpu_s"] / sim_s for r in rows],
+                    "received_per_tick": statistics.fmean(r["received"] / r["ticks"] for r in rows),
+                    "deadline_miss_rate": 0.0,
+                    "router_cpu_per_sim_s": router_cpu / sim_s,
+                }
             epoch = time.time() + START_DELAY_S
             while time.time() < epoch - 0.05:  # again and again: a subscriber may be declared but not yet known
                 z.put(keys.key(run, keys.CLOCK_TICK), struct.pack("<d", epoch))
@@ -234,11 +380,11 @@ def run_floor(n: int, duration_s: float, tmp: Path) -> dict[str, Any]:
     }
 
 
-def floor(n: int, duration_s: float, tmp: Path) -> dict[str, Any]:
+def floor(n: int, duration_s: float, tmp: Path, clock: str = "realtime") -> dict[str, Any]:
     """:func:`run_floor` in a fresh interpreter (this process may have opened Zenoh sessions:
     no fork after that); its result."""
     out = tmp / f"floor-result-{time.monotonic_ns()}.json"
-    cmd = [sys.executable, "-m", "fleet.bench.floor", str(n), repr(duration_s), str(tmp), str(out)]
+    cmd = [sys.executable, "-m", "fleet.bench.floor", str(n), repr(duration_s), str(tmp), str(out), clock]
     proc = subprocess.run(cmd, stdin=subprocess.DEVNULL, capture_output=True, text=True, env=node_env(), timeout=600)
     if proc.returncode != 0:
         raise RuntimeError(f"floor run failed ({proc.returncode}): {proc.stderr[-2000:]}")
@@ -262,13 +408,13 @@ def _threads_cpu_s(pid: int) -> dict[int, float] | None:
     return out
 
 
-def emulator(n: int, duration_s: float, tmp: Path, profile_dir: Path | None = None) -> dict[str, Any]:
-    """The emulator's real-time run of ``n`` robot processes; the robots' CPU per sim second,
+def emulator(n: int, duration_s: float, tmp: Path, profile_dir: Path | None = None, clock: str = "realtime") -> dict[str, Any]:
+    """The emulator's run of ``n`` robot processes on ``clock``; the robots' CPU per sim second,
     split per thread (``/proc``, from each robot's ready line to its last sample)."""
     stamp = time.monotonic_ns()
     out, run_dir = tmp / f"summary-{stamp}.json", tmp / f"run-{stamp}"
     cmd = [sys.executable, "-m", "fleet.cli", "run", str(scenario_file(tmp, n)), "--duration-s", repr(duration_s),
-           "--clock", "realtime", "--no-record", "--summary-json", str(out), "--out", str(run_dir)]  # fmt: skip
+           "--clock", clock, "--no-record", "--summary-json", str(out), "--out", str(run_dir)]  # fmt: skip
     first: dict[int, dict[int, float]] = {}
     last: dict[int, dict[int, float]] = {}  # every thread's newest figure (a thread that ended keeps its last)
 
@@ -376,40 +522,73 @@ def shares(profiles: list[Path]) -> dict[str, float]:
 # ----------------------------------------------------------------------------- the benchmark
 
 
-def main(sizes: list[int], duration_s: float = 20.0, repeats: int = 1, profile: bool = True) -> dict[str, Any]:
-    """Floor and emulator at every size, interleaved ``repeats`` times; the parts at the
-    largest size from a profiled run; the report."""
+CLOCKS = ("realtime", "lockstep")
+
+
+def _lockstep_row(n: int, runs: dict[str, list[Any]]) -> dict[str, Any]:
+    """The lockstep floor against the emulator's lockstep run at ``n`` robots: how fast each
+    ran (RTF) and what a robot cost."""
+    fl_rtf = [r["real_time_factor"] for r in runs["floor"]]
+    em_rtf = [r["real_time_factor"] for r in runs["emu"]]
+    fl = [statistics.fmean(r["cpu_per_sim_s"]) for r in runs["floor"]]
+    em = [r["robot_cpu_per_sim_s"] or r["robot_cpu_per_sim_s_summary"] for r in runs["emu"]]
+    return {
+        "robots": n,
+        "floor_real_time_factor": spread(fl_rtf),
+        "emulator_real_time_factor": spread(em_rtf),
+        "floor_over_emulator_rtf": ratio(statistics.median(fl_rtf), statistics.median(em_rtf)),
+        "floor_cpu_per_sim_s": spread(fl),
+        "emulator_cpu_per_sim_s": spread(em),
+        "emulator_over_floor": ratio(statistics.median(em), statistics.median(fl)),
+        "floor_received_per_tick": statistics.median(r["received_per_tick"] for r in runs["floor"]),
+        "floor_router_cpu_per_sim_s": statistics.median(r["router_cpu_per_sim_s"] for r in runs["floor"]),
+        "emulator_launcher_cpu_per_sim_s": statistics.median(r["launcher_cpu_per_sim_s"] for r in runs["emu"]),
+        "runs": runs,
+    }
+
+
+def main(
+    sizes: list[int], duration_s: float = 20.0, repeats: int = 1, profile: bool = True, clocks: tuple[str, ...] = CLOCKS
+) -> dict[str, Any]:
+    """Floor and emulator at every size and clock, interleaved ``repeats`` times; the parts
+    of a real-time robot at the largest size from a profiled run; the report."""
     at_start = machine()
-    rows = []
+    rows: list[dict[str, Any]] = []
     parts = None
     with tempfile.TemporaryDirectory(prefix="bench-floor-") as d:
         tmp = Path(d)
-        got: dict[int, dict[str, list[Any]]] = {n: {"floor": [], "emu": []} for n in sizes}
+        got: dict[tuple[str, int], dict[str, list[Any]]] = {(c, n): {"floor": [], "emu": []} for c in clocks for n in sizes}
         for _ in range(repeats):
             for n in sizes:
-                got[n]["floor"].append(floor(n, duration_s, tmp))
-                got[n]["emu"].append(emulator(n, duration_s, tmp))
-                say(f"  floor {n}: {statistics.fmean(got[n]['floor'][-1]['cpu_per_sim_s']):.4f} CPU s/sim s, "
-                    f"emulator {got[n]['emu'][-1]['robot_cpu_per_sim_s'] or math.nan:.4f}")  # fmt: skip
-        for n in sizes:
-            fl = [statistics.fmean(r["cpu_per_sim_s"]) for r in got[n]["floor"]]
-            em = [r["robot_cpu_per_sim_s"] or r["robot_cpu_per_sim_s_summary"] for r in got[n]["emu"]]
+                for c in clocks:
+                    f, e = floor(n, duration_s, tmp, c), emulator(n, duration_s, tmp, clock=c)
+                    got[(c, n)]["floor"].append(f)
+                    got[(c, n)]["emu"].append(e)
+                    say(f"  {c} floor {n}: {statistics.fmean(f['cpu_per_sim_s']):.4f} CPU s/sim s"
+                        + (f" RTF {f['real_time_factor']:.2f}" if c == "lockstep" else "")
+                        + f", emulator {e['robot_cpu_per_sim_s'] or math.nan:.4f}"
+                        + (f" RTF {e['real_time_factor']:.2f}" if c == "lockstep" else ""))  # fmt: skip
+        lockstep_rows = [_lockstep_row(n, got[("lockstep", n)]) for n in sizes] if "lockstep" in clocks else []
+        for n in sizes if "realtime" in clocks else []:
+            got_n = got[("realtime", n)]
+            fl = [statistics.fmean(r["cpu_per_sim_s"]) for r in got_n["floor"]]
+            em = [r["robot_cpu_per_sim_s"] or r["robot_cpu_per_sim_s_summary"] for r in got_n["emu"]]
             rows.append(
                 {
                     "robots": n,
                     "floor_cpu_per_sim_s": spread(fl),
                     "emulator_cpu_per_sim_s": spread(em),
                     "emulator_over_floor": ratio(statistics.median(em), statistics.median(fl)),
-                    "floor_received_per_tick": statistics.median(r["received_per_tick"] for r in got[n]["floor"]),
-                    "floor_deadline_miss_rate": statistics.median(r["deadline_miss_rate"] for r in got[n]["floor"]),
-                    "floor_router_cpu_per_sim_s": statistics.median(r["router_cpu_per_sim_s"] for r in got[n]["floor"]),
-                    "emulator_real_time_factor": statistics.median(r["real_time_factor"] for r in got[n]["emu"]),
-                    "emulator_deadline_miss_rate": statistics.median(r["deadline_miss_rate"] for r in got[n]["emu"]),
-                    "emulator_launcher_cpu_per_sim_s": statistics.median(r["launcher_cpu_per_sim_s"] for r in got[n]["emu"]),
-                    "runs": got[n],
+                    "floor_received_per_tick": statistics.median(r["received_per_tick"] for r in got_n["floor"]),
+                    "floor_deadline_miss_rate": statistics.median(r["deadline_miss_rate"] for r in got_n["floor"]),
+                    "floor_router_cpu_per_sim_s": statistics.median(r["router_cpu_per_sim_s"] for r in got_n["floor"]),
+                    "emulator_real_time_factor": statistics.median(r["real_time_factor"] for r in got_n["emu"]),
+                    "emulator_deadline_miss_rate": statistics.median(r["deadline_miss_rate"] for r in got_n["emu"]),
+                    "emulator_launcher_cpu_per_sim_s": statistics.median(r["launcher_cpu_per_sim_s"] for r in got_n["emu"]),
+                    "runs": got_n,
                 }
             )
-        if profile:
+        if profile and rows:
             n = sizes[-1]
             pdir = tmp / "profiles"
             pdir.mkdir()
@@ -436,12 +615,13 @@ def main(sizes: list[int], duration_s: float = 20.0, repeats: int = 1, profile: 
             }
     return {
         "benchmark": "floor",
-        "command": f"fleet bench floor --sizes {sizes_text(sizes)} --duration-s {duration_s:g} --repeats {repeats}"
-        + ("" if profile else " --no-profile"),
-        "params": {"sizes": sizes, "duration_s": duration_s, "repeats": repeats, "profile": profile},
+        "command": f"fleet bench floor --sizes {sizes_text(sizes)} --clocks {','.join(clocks)} --duration-s {duration_s:g} "
+        f"--repeats {repeats}" + ("" if profile else " --no-profile"),
+        "params": {"sizes": sizes, "clocks": list(clocks), "duration_s": duration_s, "repeats": repeats, "profile": profile},
         "machine_at_start": at_start,
         "machine": machine(),
         "rows": rows,
+        "lockstep_rows": lockstep_rows,
         "parts": parts,
     }
 
@@ -450,18 +630,39 @@ def _f(v: Any, fmt: str) -> str:
     return "nan" if v is None else format(v, fmt)
 
 
+def _range(x: dict[str, float], fmt: str) -> str:
+    return f"{x['median']:{fmt}} ({x['min']:{fmt}}-{x['max']:{fmt}})"
+
+
 def render(report: dict[str, Any]) -> str:
-    out = [
-        "| robots | floor CPU s/sim s (min-max) | emulator robot CPU s/sim s (min-max) | emulator / floor "
-        "| floor received /tick | floor misses | emulator RTF | emulator misses |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
+    out = []
+    if report["rows"]:
+        out += [
+            "Real time:\n",
+            "| robots | floor CPU s/sim s (min-max) | emulator robot CPU s/sim s (min-max) | emulator / floor "
+            "| floor received /tick | floor misses | emulator RTF | emulator misses |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
     for r in report["rows"]:
         f, e = r["floor_cpu_per_sim_s"], r["emulator_cpu_per_sim_s"]
         out.append(
             f"| {r['robots']} | {f['median']:.4f} ({f['min']:.4f}-{f['max']:.4f}) | {e['median']:.4f} ({e['min']:.4f}-{e['max']:.4f}) "
             f"| {_f(r['emulator_over_floor'], '.2f')} | {r['floor_received_per_tick']:.1f} | {100 * r['floor_deadline_miss_rate']:.0f} % "
             f"| {_f(r['emulator_real_time_factor'], '.2f')} | {100 * r['emulator_deadline_miss_rate']:.0f} % |"
+        )
+    if report.get("lockstep_rows"):
+        head = (
+            "| robots | floor RTF (min-max) | emulator RTF (min-max) | floor / emulator | floor robot CPU s/sim s "
+            "| emulator robot CPU s/sim s | emulator / floor | floor received /tick | floor router CPU s/sim s "
+            "| emulator launcher CPU s/sim s |"
+        )
+        out += ["\nLockstep (the floor ticks when every floor robot's done is in):\n", head, "|---" * head.count(" | ") + "|---|"]
+    for r in report.get("lockstep_rows", []):
+        out.append(
+            f"| {r['robots']} | {_range(r['floor_real_time_factor'], '.2f')} | {_range(r['emulator_real_time_factor'], '.2f')} "
+            f"| {_f(r['floor_over_emulator_rtf'], '.2f')} | {_range(r['floor_cpu_per_sim_s'], '.4f')} "
+            f"| {_range(r['emulator_cpu_per_sim_s'], '.4f')} | {_f(r['emulator_over_floor'], '.2f')} "
+            f"| {r['floor_received_per_tick']:.1f} | {r['floor_router_cpu_per_sim_s']:.3f} | {r['emulator_launcher_cpu_per_sim_s']:.3f} |"
         )
     p = report["parts"]
     if p is not None:
@@ -478,5 +679,5 @@ def render(report: dict[str, Any]) -> str:
 
 
 if __name__ == "__main__":  # one floor run, in a fresh interpreter (see floor())
-    _n, _d, _tmp, _out = sys.argv[1:5]
-    Path(_out).write_text(json.dumps(run_floor(int(_n), float(_d), Path(_tmp))))
+    _n, _d, _tmp, _out, _clock = sys.argv[1:6]
+    Path(_out).write_text(json.dumps(run_floor(int(_n), float(_d), Path(_tmp), _clock)))

@@ -126,7 +126,9 @@ def cmd_claims(args: argparse.Namespace) -> int:
 
 
 def cmd_floor(args: argparse.Namespace) -> int:
-    return _done(floor.main(args.sizes, args.duration_s, args.repeats, not args.no_profile), floor.render, args)
+    return _done(
+        floor.main(args.sizes, args.duration_s, args.repeats, not args.no_profile, tuple(args.clocks)), floor.render, args
+    )
 
 
 def cmd_latency(args: argparse.Namespace) -> int:
@@ -240,6 +242,12 @@ def register(sub: Any) -> None:
     p.add_argument("--sizes", type=size_list, default=[10, 30, 100], help="robot counts (default 10,30,100)")
     p.add_argument("--duration-s", type=POSITIVE, default=20.0, help="simulated = wall seconds (default 20)")
     p.add_argument("--repeats", type=count(1), default=1, help="runs of each size, interleaved (default 1)")
+    p.add_argument(
+        "--clocks",
+        type=choice_list("clocks", floor.CLOCKS),
+        default=list(floor.CLOCKS),
+        help="the floor of which clocks, each beside the emulator on it (default realtime,lockstep)",
+    )
     p.add_argument("--no-profile", action="store_true", help="skip the profiled run that splits a robot's CPU into parts")
 
     p = add("latency", latency, cmd_latency)

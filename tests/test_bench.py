@@ -196,22 +196,28 @@ def test_quick_runs_every_benchmark_and_its_ratios_come_from_its_numbers(quick):
         assert row["floor_over_emulator_rtf"] == approx(fr["median"] / er["median"])
         f, e = row["floor_cpu_per_sim_s"], row["emulator_cpu_per_sim_s"]
         assert f["median"] > 0 and row["emulator_over_floor"] == approx(e["median"] / f["median"])
-    p = fl["parts"]
-    assert p["profiles"] >= 1 and set(p["cpu_per_sim_s"]) == {
-        "control",
-        "decode/encode",
-        "signing",
-        "zenoh calls",
-        "compiled receiving",
-        "runtime rest",
-        "zenoh threads",
-    }
-    assert sum(p["shares_of_python_thread"].values()) == approx(1.0)
-    assert p["cpu_per_sim_s"]["control"] == approx(p["shares_of_python_thread"]["control"] * p["python_thread_cpu_per_sim_s"])
-    assert p["cpu_per_sim_s"]["zenoh threads"] == p["zenoh_threads_cpu_per_sim_s"]
-    assert p["sum_cpu_per_sim_s"] == approx(sum(p["cpu_per_sim_s"].values()))
-    assert p["above_floor_cpu_per_sim_s"] == approx(p["sum_cpu_per_sim_s"] - p["floor_cpu_per_sim_s"])
-    assert p["floor_cpu_per_sim_s"] == fl["rows"][-1]["floor_cpu_per_sim_s"]["median"]
+    for p, rows, clock in ((fl["parts"], fl["rows"], "realtime"), (fl["lockstep_parts"], fl["lockstep_rows"], "lockstep")):
+        assert (
+            p["clock"] == clock
+            and p["profiles"] >= 1
+            and set(p["cpu_per_sim_s"])
+            == {
+                "control",
+                "decode/encode",
+                "signing",
+                "zenoh calls",
+                "compiled receiving",
+                "runtime rest",
+                "zenoh threads",
+            }
+        )
+        assert sum(p["shares_of_python_thread"].values()) == approx(1.0)
+        control = p["shares_of_python_thread"]["control"] * p["python_thread_cpu_per_sim_s"]
+        assert p["cpu_per_sim_s"]["control"] == approx(control)
+        assert p["cpu_per_sim_s"]["zenoh threads"] == p["zenoh_threads_cpu_per_sim_s"]
+        assert p["sum_cpu_per_sim_s"] == approx(sum(p["cpu_per_sim_s"].values()))
+        assert p["above_floor_cpu_per_sim_s"] == approx(p["sum_cpu_per_sim_s"] - p["floor_cpu_per_sim_s"])
+        assert p["floor_cpu_per_sim_s"] == rows[-1]["floor_cpu_per_sim_s"]["median"]
 
     la = r["latency"]
     for mode in ("raw", "raw_polled", "emulator"):

@@ -547,6 +547,35 @@ def _lockstep_row(n: int, runs: dict[str, list[Any]]) -> dict[str, Any]:
     }
 
 
+def _parts(n: int, duration_s: float, tmp: Path, clock: str, row: dict[str, Any]) -> dict[str, Any]:
+    """A robot's CPU at ``n`` robots on ``clock`` split into parts: the shares of a profiled
+    run's Python threads (:func:`shares`) times the Python thread's CPU of ``row``'s runs,
+    beside their Zenoh threads' and the floor's."""
+    pdir = tmp / f"profiles-{clock}"
+    pdir.mkdir()
+    emulator(n, duration_s, tmp, profile_dir=pdir, clock=clock)
+    files = sorted(pdir.glob("robot-*.prof"))
+    emu = row["runs"]["emu"]
+    py = statistics.median(r["robot_main_thread_cpu_per_sim_s"] or 0.0 for r in emu)
+    zt = statistics.median(r["robot_zenoh_threads_cpu_per_sim_s"] or 0.0 for r in emu)
+    sh = shares(files) if files else {p: float("nan") for p in PARTS}
+    per = {p: sh[p] * py for p in PARTS}
+    per["zenoh threads"] = zt
+    fl = row["floor_cpu_per_sim_s"]["median"]
+    return {
+        "robots": n,
+        "clock": clock,
+        "profiles": len(files),
+        "python_thread_cpu_per_sim_s": py,
+        "zenoh_threads_cpu_per_sim_s": zt,
+        "shares_of_python_thread": sh,
+        "cpu_per_sim_s": per,
+        "sum_cpu_per_sim_s": sum(per.values()),
+        "floor_cpu_per_sim_s": fl,
+        "above_floor_cpu_per_sim_s": sum(per.values()) - fl,
+    }
+
+
 def main(
     sizes: list[int], duration_s: float = 20.0, repeats: int = 1, profile: bool = True, clocks: tuple[str, ...] = CLOCKS
 ) -> dict[str, Any]:
@@ -554,7 +583,7 @@ def main(
     of a real-time robot at the largest size from a profiled run; the report."""
     at_start = machine()
     rows: list[dict[str, Any]] = []
-    parts = None
+    parts = lockstep_parts = None
     with tempfile.TemporaryDirectory(prefix="bench-floor-") as d:
         tmp = Path(d)
         got: dict[tuple[str, int], dict[str, list[Any]]] = {(c, n): {"floor": [], "emu": []} for c in clocks for n in sizes}
@@ -589,30 +618,9 @@ def main(
                 }
             )
         if profile and rows:
-            n = sizes[-1]
-            pdir = tmp / "profiles"
-            pdir.mkdir()
-            emulator(n, duration_s, tmp, profile_dir=pdir)
-            files = sorted(pdir.glob("robot-*.prof"))
-            last = rows[-1]
-            emu = last["runs"]["emu"]
-            py = statistics.median(r["robot_main_thread_cpu_per_sim_s"] or 0.0 for r in emu)
-            zt = statistics.median(r["robot_zenoh_threads_cpu_per_sim_s"] or 0.0 for r in emu)
-            sh = shares(files) if files else {p: float("nan") for p in PARTS}
-            per = {p: sh[p] * py for p in PARTS}
-            per["zenoh threads"] = zt
-            fl = last["floor_cpu_per_sim_s"]["median"]
-            parts = {
-                "robots": n,
-                "profiles": len(files),
-                "python_thread_cpu_per_sim_s": py,
-                "zenoh_threads_cpu_per_sim_s": zt,
-                "shares_of_python_thread": sh,
-                "cpu_per_sim_s": per,
-                "sum_cpu_per_sim_s": sum(per.values()),
-                "floor_cpu_per_sim_s": fl,
-                "above_floor_cpu_per_sim_s": sum(per.values()) - fl,
-            }
+            parts = _parts(sizes[-1], duration_s, tmp, "realtime", rows[-1])
+        if profile and lockstep_rows:
+            lockstep_parts = _parts(sizes[-1], duration_s, tmp, "lockstep", lockstep_rows[-1])
     return {
         "benchmark": "floor",
         "command": f"fleet bench floor --sizes {sizes_text(sizes)} --clocks {','.join(clocks)} --duration-s {duration_s:g} "
@@ -623,6 +631,7 @@ def main(
         "rows": rows,
         "lockstep_rows": lockstep_rows,
         "parts": parts,
+        "lockstep_parts": lockstep_parts,
     }
 
 
@@ -664,18 +673,23 @@ def render(report: dict[str, Any]) -> str:
             f"| {_range(r['emulator_cpu_per_sim_s'], '.4f')} | {_f(r['emulator_over_floor'], '.2f')} "
             f"| {r['floor_received_per_tick']:.1f} | {r['floor_router_cpu_per_sim_s']:.3f} | {r['emulator_launcher_cpu_per_sim_s']:.3f} |"
         )
-    p = report["parts"]
-    if p is not None:
-        out.append(f"\nA robot process at {p['robots']} robots, CPU s per sim s by part ({p['profiles']} profiled):\n")
-        out.append("| part | CPU s/sim s | share |")
-        out.append("|---|---|---|")
-        tot = p["sum_cpu_per_sim_s"]
-        for k, v in p["cpu_per_sim_s"].items():
-            out.append(f"| {k} | {_f(v, '.4f')} | {_f(ratio(v, tot) * 100, '.0f')} % |")
-        out.append(f"| all | {tot:.4f} | 100 % |")
-        out.append(f"| the floor | {p['floor_cpu_per_sim_s']:.4f} | {_f(ratio(p['floor_cpu_per_sim_s'], tot) * 100, '.0f')} % |")
+    for p in (report["parts"], report.get("lockstep_parts")):
+        if p is not None:
+            out += _parts_table(p)
     out.append("\n" + footer(report))
     return "\n".join(out)
+
+
+def _parts_table(p: dict[str, Any]) -> list[str]:
+    clock = "real time" if p["clock"] == "realtime" else p["clock"]
+    out = [f"\nA robot process at {p['robots']} robots in {clock}, CPU s per sim s by part ({p['profiles']} profiled):\n"]
+    out += ["| part | CPU s/sim s | share |", "|---|---|---|"]
+    tot = p["sum_cpu_per_sim_s"]
+    for k, v in p["cpu_per_sim_s"].items():
+        out.append(f"| {k} | {_f(v, '.4f')} | {_f(ratio(v, tot) * 100, '.0f')} % |")
+    out.append(f"| all | {tot:.4f} | 100 % |")
+    out.append(f"| the floor | {p['floor_cpu_per_sim_s']:.4f} | {_f(ratio(p['floor_cpu_per_sim_s'], tot) * 100, '.0f')} % |")
+    return out
 
 
 if __name__ == "__main__":  # one floor run, in a fresh interpreter (see floor())

@@ -525,25 +525,43 @@ def shares(profiles: list[Path]) -> dict[str, float]:
 CLOCKS = ("realtime", "lockstep")
 
 
-def _lockstep_row(n: int, runs: dict[str, list[Any]]) -> dict[str, Any]:
-    """The lockstep floor against the emulator's lockstep run at ``n`` robots: how fast each
-    ran (RTF) and what a robot cost."""
-    fl_rtf = [r["real_time_factor"] for r in runs["floor"]]
-    em_rtf = [r["real_time_factor"] for r in runs["emu"]]
+def _row(n: int, runs: dict[str, list[Any]]) -> dict[str, Any]:
+    """What a robot cost at ``n`` robots, floor against emulator, either clock."""
     fl = [statistics.fmean(r["cpu_per_sim_s"]) for r in runs["floor"]]
     em = [r["robot_cpu_per_sim_s"] or r["robot_cpu_per_sim_s_summary"] for r in runs["emu"]]
+    med = statistics.median
     return {
         "robots": n,
+        "floor_cpu_per_sim_s": spread(fl),
+        "emulator_cpu_per_sim_s": spread(em),
+        "emulator_over_floor": ratio(med(em), med(fl)),
+        "floor_received_per_tick": med(r["received_per_tick"] for r in runs["floor"]),
+        "floor_router_cpu_per_sim_s": med(r["router_cpu_per_sim_s"] for r in runs["floor"]),
+        "emulator_launcher_cpu_per_sim_s": med(r["launcher_cpu_per_sim_s"] for r in runs["emu"]),
+        "runs": runs,
+    }
+
+
+def _realtime_row(n: int, runs: dict[str, list[Any]]) -> dict[str, Any]:
+    """:func:`_row` and how late each ran (deadline misses), with the emulator's RTF."""
+    med = statistics.median
+    return {
+        **_row(n, runs),
+        "floor_deadline_miss_rate": med(r["deadline_miss_rate"] for r in runs["floor"]),
+        "emulator_real_time_factor": med(r["real_time_factor"] for r in runs["emu"]),
+        "emulator_deadline_miss_rate": med(r["deadline_miss_rate"] for r in runs["emu"]),
+    }
+
+
+def _lockstep_row(n: int, runs: dict[str, list[Any]]) -> dict[str, Any]:
+    """:func:`_row` and how fast each ran (RTF)."""
+    fl_rtf = [r["real_time_factor"] for r in runs["floor"]]
+    em_rtf = [r["real_time_factor"] for r in runs["emu"]]
+    return {
+        **_row(n, runs),
         "floor_real_time_factor": spread(fl_rtf),
         "emulator_real_time_factor": spread(em_rtf),
         "floor_over_emulator_rtf": ratio(statistics.median(fl_rtf), statistics.median(em_rtf)),
-        "floor_cpu_per_sim_s": spread(fl),
-        "emulator_cpu_per_sim_s": spread(em),
-        "emulator_over_floor": ratio(statistics.median(em), statistics.median(fl)),
-        "floor_received_per_tick": statistics.median(r["received_per_tick"] for r in runs["floor"]),
-        "floor_router_cpu_per_sim_s": statistics.median(r["router_cpu_per_sim_s"] for r in runs["floor"]),
-        "emulator_launcher_cpu_per_sim_s": statistics.median(r["launcher_cpu_per_sim_s"] for r in runs["emu"]),
-        "runs": runs,
     }
 
 
@@ -579,10 +597,9 @@ def _parts(n: int, duration_s: float, tmp: Path, clock: str, row: dict[str, Any]
 def main(
     sizes: list[int], duration_s: float = 20.0, repeats: int = 1, profile: bool = True, clocks: tuple[str, ...] = CLOCKS
 ) -> dict[str, Any]:
-    """Floor and emulator at every size and clock, interleaved ``repeats`` times; the parts
-    of a real-time robot at the largest size from a profiled run; the report."""
+    """Floor and emulator at every size and clock, interleaved ``repeats`` times; a robot's
+    parts on each clock at the largest size, from a profiled run; the report."""
     at_start = machine()
-    rows: list[dict[str, Any]] = []
     parts = lockstep_parts = None
     with tempfile.TemporaryDirectory(prefix="bench-floor-") as d:
         tmp = Path(d)
@@ -598,25 +615,7 @@ def main(
                         + f", emulator {e['robot_cpu_per_sim_s'] or math.nan:.4f}"
                         + (f" RTF {e['real_time_factor']:.2f}" if c == "lockstep" else ""))  # fmt: skip
         lockstep_rows = [_lockstep_row(n, got[("lockstep", n)]) for n in sizes] if "lockstep" in clocks else []
-        for n in sizes if "realtime" in clocks else []:
-            got_n = got[("realtime", n)]
-            fl = [statistics.fmean(r["cpu_per_sim_s"]) for r in got_n["floor"]]
-            em = [r["robot_cpu_per_sim_s"] or r["robot_cpu_per_sim_s_summary"] for r in got_n["emu"]]
-            rows.append(
-                {
-                    "robots": n,
-                    "floor_cpu_per_sim_s": spread(fl),
-                    "emulator_cpu_per_sim_s": spread(em),
-                    "emulator_over_floor": ratio(statistics.median(em), statistics.median(fl)),
-                    "floor_received_per_tick": statistics.median(r["received_per_tick"] for r in got_n["floor"]),
-                    "floor_deadline_miss_rate": statistics.median(r["deadline_miss_rate"] for r in got_n["floor"]),
-                    "floor_router_cpu_per_sim_s": statistics.median(r["router_cpu_per_sim_s"] for r in got_n["floor"]),
-                    "emulator_real_time_factor": statistics.median(r["real_time_factor"] for r in got_n["emu"]),
-                    "emulator_deadline_miss_rate": statistics.median(r["deadline_miss_rate"] for r in got_n["emu"]),
-                    "emulator_launcher_cpu_per_sim_s": statistics.median(r["launcher_cpu_per_sim_s"] for r in got_n["emu"]),
-                    "runs": got_n,
-                }
-            )
+        rows = [_realtime_row(n, got[("realtime", n)]) for n in sizes] if "realtime" in clocks else []
         if profile and rows:
             parts = _parts(sizes[-1], duration_s, tmp, "realtime", rows[-1])
         if profile and lockstep_rows:

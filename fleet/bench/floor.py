@@ -23,7 +23,7 @@ reads what has arrived, publishes what a robot publishes and its ``Done`` (every
 run of ``N`` processes over this router can go on this machine with no emulator in it.
 
 Beside it, in the same run of the command: the emulator's real robot processes at the same
-``N`` in real time (``fleet bench scale``'s scenario), their CPU split per thread from
+``N`` on the same clock (``fleet bench scale``'s scenario), their CPU split per thread from
 ``/proc`` (the Python thread, Zenoh's threads), and a cProfile of a few robot processes of
 a second run (``FLEET_PROFILE``, thread CPU time), whose shares split the Python thread into
 parts: control (``RobotNode.tick``), decode/encode (the codec and the run checks, in Python),

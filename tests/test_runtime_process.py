@@ -3,8 +3,10 @@ equivalence with the in-process runner, and that no child process survives."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -34,13 +36,17 @@ FLEET = [sys.executable, "-c", "import sys; from fleet.cli import main; sys.exit
 class Launched(LauncherProcess):
     """A launcher subprocess writing into ``tmp/run``; stdout and stderr go to files."""
 
-    def __init__(self, tmp: Path, args: list[str], env: dict[str, str] | None = None):
+    def __init__(self, tmp: Path, args: list[str], env: dict[str, str] | None = None, wrap: tuple[str, ...] = ()):
+        """``wrap``: a command that runs the launcher (``timeout 120``), in a session of its own."""
         self.dir = tmp / "run"
         self.summary_path = tmp / "summary.json"
         self.out_path, self.err_path = tmp / "launcher.out", tmp / "launcher.err"
-        cmd = LAUNCH + args + ["--out", str(self.dir), "--summary-json", str(self.summary_path)]
+        cmd = [*wrap, *LAUNCH, *args, "--out", str(self.dir), "--summary-json", str(self.summary_path)]
+        self.wrapped = bool(wrap)
         with open(self.out_path, "w") as out, open(self.err_path, "w") as err:
-            self.proc = subprocess.Popen(cmd, stdout=out, stderr=err, cwd=tmp, env={**os.environ, **(env or {})})
+            self.proc = subprocess.Popen(
+                cmd, stdout=out, stderr=err, cwd=tmp, env={**os.environ, **(env or {})}, start_new_session=self.wrapped
+            )
         self._pids: dict[str, int] = {}
 
     def info(self, timeout_s: float = 60.0) -> dict[str, Any]:
@@ -67,6 +73,9 @@ class Launched(LauncherProcess):
         return json.loads(self.summary_path.read_text())
 
     def cleanup(self) -> None:
+        if self.wrapped:  # the wrapper and the launcher under it
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(self.proc.pid, signal.SIGKILL)
         if self.proc.poll() is None:
             self.proc.kill()
             self.proc.wait()
@@ -76,8 +85,8 @@ class Launched(LauncherProcess):
 
 
 @contextmanager
-def launched(tmp: Path, *args: str, env: dict[str, str] | None = None) -> Iterator[Launched]:
-    run = Launched(tmp, list(args), env)
+def launched(tmp: Path, *args: str, env: dict[str, str] | None = None, wrap: tuple[str, ...] = ()) -> Iterator[Launched]:
+    run = Launched(tmp, list(args), env, wrap)
     try:
         yield run
     finally:
@@ -266,6 +275,46 @@ def test_sigterm_in_realtime_stops_everything(tmp_path):
         "rss_mb_robot_mean",
     ):
         assert key in summ
+
+
+def test_a_signal_delivered_twice_at_once_is_one_request_and_a_later_one_the_second(monkeypatch):
+    """``timeout(1)`` sends its signal to the launcher and again to its process group: one
+    request to stop, not the second signal that kills the children; a later one still is."""
+    import types
+
+    from fleet.runtime import children as ch
+
+    now = [100.0]
+    monkeypatch.setattr(ch, "time", types.SimpleNamespace(monotonic=lambda: now[0]))
+    killed: list[Any] = []
+    monkeypatch.setattr(ch, "kill_now", killed.append)
+    sig = ch.Signals(lambda: ["a child"])
+    sig._on_signal(signal.SIGTERM, None)
+    now[0] += 0.001
+    sig._on_signal(signal.SIGTERM, None)
+    assert sig.interrupted and sig.count == 1 and killed == []
+    now[0] += ch.SAME_SIGNAL_S
+    sig._on_signal(signal.SIGINT, None)
+    assert sig.count == 2 and killed == [["a child"]]
+
+
+@pytest.mark.skipif(shutil.which("timeout") is None, reason="no timeout(1) here")
+def test_a_run_under_timeout_stops_gracefully_when_timeout_is_interrupted(tmp_path):
+    """``timeout 120 python launch.py ...`` and SIGINT to ``timeout``: it passes the signal
+    to the launcher and again to its process group, the launcher's too; every node still
+    stops by itself and reports, nothing is killed (before, 2 of 3 such runs had their nodes
+    SIGKILLed as at a second Ctrl-C)."""
+    args = ("--robots", "3", "--duration-s", "60", "--clock", "realtime", "--no-record")
+    with launched(tmp_path, *args, wrap=("timeout", "120")) as run:
+        run.info()
+        pids = run.child_pids()
+        _wait_tick(run, 0)
+        run.proc.send_signal(signal.SIGINT)
+        assert run.wait(60) == 0, run.err()
+        summ = run.summary()
+        assert _gone(pids, 0.0) == []
+    assert summ["interrupted"] is True and summ["reports_missing"] == 0 and summ["robots_crashed"] == 0
+    assert "died" not in run.err()
 
 
 def _nice(pid: int) -> int:

@@ -292,22 +292,35 @@ def spawn_method() -> str:
     return method
 
 
+SAME_SIGNAL_S = 0.5  # a second signal this soon after the first is the same request, delivered twice
+
+
 class Signals:
     """SIGINT/SIGTERM while a run goes on: the first asks it to stop (``interrupted``), the
     second SIGKILLs the children at once (``kill_now``); restored on exit, unless ``linger``
     (a command line that exits right after its run): then a signal after the run, when there
-    is nothing left to stop, is ignored rather than killing the process as it exits."""
+    is nothing left to stop, is ignored rather than killing the process as it exits.
+
+    A signal within :data:`SAME_SIGNAL_S` of the first is not a second one: a supervisor such
+    as ``timeout(1)`` sends its signal to the launcher and again to its process group, and
+    both arrive at once (a person's second Ctrl-C comes later)."""
 
     def __init__(self, children: Callable[[], list[Child]]):
         self.children = children
         self.count = 0
         self.linger = False
+        self.first_s = -math.inf  # time.monotonic() of the first signal
 
     @property
     def interrupted(self) -> bool:
         return self.count > 0
 
     def _on_signal(self, signum: int, frame: Any) -> None:
+        now = time.monotonic()
+        if self.count and now - self.first_s < SAME_SIGNAL_S:
+            return
+        if not self.count:
+            self.first_s = now
         self.count += 1
         if self.count >= 2:  # impatient: kill the children now, still summarise
             kill_now(self.children())

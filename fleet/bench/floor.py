@@ -239,10 +239,12 @@ def _coordinate(
     subs = [z.declare_subscriber(keys.key(run, keys.CLOCK_DONE_ALL), zenoh.handlers.Callback(done.put, indirect=False))]
     for pat in (keys.ROBOT_TRUTH, keys.ROBOT_TELEMETRY):
         subs.append(z.declare_subscriber(keys.key(run, pat), zenoh.handlers.Callback(heard.put, indirect=False)))
-    blk = zenoh.CongestionControl.BLOCK
-    p_tick = z.declare_publisher(keys.key(run, keys.CLOCK_TICK), congestion_control=blk)
-    p_target = z.declare_publisher(keys.key(run, keys.TARGET), congestion_control=blk)
-    p_poses = [z.declare_publisher(keys.key(run, keys.POSE.format(robot_id=i)), congestion_control=blk) for i in range(n)]
+
+    def pub(topic: str) -> Any:  # as a lockstep node publishes it
+        return z.declare_publisher(keys.key(run, topic), congestion_control=_congestion(topic, "lockstep"))
+
+    p_tick, p_target = pub(keys.CLOCK_TICK), pub(keys.TARGET)
+    p_poses = [pub(keys.POSE.format(robot_id=i)) for i in range(n)]
     tag = bytes(TAG_BYTES)
     answered: set[str] = set()
     deadline = time.monotonic() + READY_TIMEOUT_S
@@ -284,6 +286,35 @@ def _coordinate(
     return wall, cpu
 
 
+def _pace(z: Any, run: str, n: int, ticks: int, s: Any, pay: dict[str, Any]) -> float:
+    """The real-time floor's coordinator, on the router's session: the epoch, sent until it is
+    due (a subscriber may be declared but not yet known), then at each tick's wall-clock time
+    the target and (at the positioning service's rate) every robot's fix; this process's CPU
+    when the ticks began."""
+    from fleet.wire import keys
+
+    epoch = time.time() + START_DELAY_S
+    while time.time() < epoch - 0.05:
+        z.put(keys.key(run, keys.CLOCK_TICK), struct.pack("<d", epoch))
+        time.sleep(0.05)
+    c0 = _cpu_s()
+    att = bytes(STAMP_BYTES + TAG_BYTES)
+    p_target = z.declare_publisher(keys.key(run, keys.TARGET), congestion_control=_congestion(keys.TARGET))
+    p_poses = [
+        z.declare_publisher(keys.key(run, t), congestion_control=_congestion(t))
+        for t in (keys.POSE.format(robot_id=i) for i in range(n))
+    ]
+    every = max(1, round(1.0 / (s.positioning.rate_hz * s.run.tick_s)))
+    for k in range(ticks):
+        if (wait := epoch + k * s.run.tick_s - time.time()) > 0:
+            time.sleep(wait)
+        p_target.put(pay["target"], attachment=att)
+        if k % every == 0:
+            for pub, payload in zip(p_poses, pay["poses"]):
+                pub.put(payload, attachment=att)
+    return c0
+
+
 def run_floor(n: int, duration_s: float, tmp: Path, clock: str = "realtime") -> dict[str, Any]:
     """``n`` floor processes for ``duration_s`` of ``clock`` (run in a process of its own: it
     forks before it opens any Zenoh session); their numbers and the router's."""
@@ -317,8 +348,6 @@ def run_floor(n: int, duration_s: float, tmp: Path, clock: str = "realtime") -> 
                 finally:
                     os._exit(code)
             pids.append(pid)
-        from fleet.wire import keys
-
         with transport.closing(transport.open_session(transport.router_config([endpoint]))) as z:
             deadline = time.monotonic() + READY_TIMEOUT_S
             while sum((tmp / f"ready-{i}").exists() for i in range(n)) < n:
@@ -327,57 +356,29 @@ def run_floor(n: int, duration_s: float, tmp: Path, clock: str = "realtime") -> 
                 time.sleep(0.05)
             if clock == "lockstep":
                 wall, router_cpu = _coordinate(z, run, n, ticks, s, pay, _tick_payloads(n, cell_ids))
-                for pid in pids:
-                    os.waitpid(pid, 0)
-                pids = []
-                rows = [json.loads(p.read_text()) for p in outs]
-                sim_s = ticks * s.run.tick_s
-                return {
-                    "robots": n,
-                    "clock": clock,
-                    "sim_s": sim_s,
-                    "wall_s": wall,
-                    "real_time_factor": sim_s / wall,
-                    "cpu_per_sim_s": [r["cpu_s"] / sim_s for r in rows],
-                    "received_per_tick": statistics.fmean(r["received"] / r["ticks"] for r in rows),
-                    "deadline_miss_rate": 0.0,
-                    "router_cpu_per_sim_s": router_cpu / sim_s,
-                }
-            epoch = time.time() + START_DELAY_S
-            while time.time() < epoch - 0.05:  # again and again: a subscriber may be declared but not yet known
-                z.put(keys.key(run, keys.CLOCK_TICK), struct.pack("<d", epoch))
-                time.sleep(0.05)
-            c0 = _cpu_s()
-            att = bytes(STAMP_BYTES + TAG_BYTES)
-            p_target = z.declare_publisher(keys.key(run, keys.TARGET), congestion_control=_congestion(keys.TARGET))
-            p_poses = [
-                z.declare_publisher(keys.key(run, t), congestion_control=_congestion(t))
-                for t in (keys.POSE.format(robot_id=i) for i in range(n))
-            ]
-            every = max(1, round(1.0 / (s.positioning.rate_hz * s.run.tick_s)))
-            for k in range(ticks):
-                if (wait := epoch + k * s.run.tick_s - time.time()) > 0:
-                    time.sleep(wait)
-                p_target.put(pay["target"], attachment=att)
-                if k % every == 0:
-                    for pub, payload in zip(p_poses, pay["poses"]):
-                        pub.put(payload, attachment=att)
+            else:
+                c0 = _pace(z, run, n, ticks, s, pay)
             for pid in pids:
                 os.waitpid(pid, 0)
             pids = []
-            router_cpu = _cpu_s() - c0
+            if clock != "lockstep":  # the router's CPU until every floor robot is done
+                router_cpu = _cpu_s() - c0
     finally:
         kill_all(pids)
     rows = [json.loads(p.read_text()) for p in outs]
     sim_s = ticks * s.run.tick_s
-    return {
+    out = {
         "robots": n,
+        "clock": clock,
         "sim_s": sim_s,
         "cpu_per_sim_s": [r["cpu_s"] / sim_s for r in rows],
         "received_per_tick": statistics.fmean(r["received"] / r["ticks"] for r in rows),
         "deadline_miss_rate": sum(r["misses"] for r in rows) / sum(r["ticks"] for r in rows),
         "router_cpu_per_sim_s": router_cpu / sim_s,
     }
+    if clock == "lockstep":
+        out.update(wall_s=wall, real_time_factor=sim_s / wall)
+    return out
 
 
 def floor(n: int, duration_s: float, tmp: Path, clock: str = "realtime") -> dict[str, Any]:

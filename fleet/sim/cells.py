@@ -96,7 +96,7 @@ def area(x: float, y: float, range_m: float, margin_m: float, cell_m: float) -> 
     if span(x, y, half, cell_m) > MAX_AREA_SIDE:
         return Area(x, y, range_m, None)
     radius = (range_m + margin_m * math.sqrt(2.0)) * (1.0 + DISK_SLACK)
-    return Area(x, y, range_m, frozenset(c for c in square(x, y, half, cell_m) if meets_disk(c, x, y, radius, cell_m)))
+    return Area(x, y, range_m, square(x, y, half, cell_m) & disk(x, y, radius, cell_m))
 
 
 def follow(a: Area | None, x: float, y: float, range_m: float, margin_m: float, cell_m: float) -> Area:

@@ -9,6 +9,7 @@ import pytest
 import zenoh
 
 from fleet.runtime import transport as tr
+from fleet.runtime.host import NODE_ZENOH_RUNTIME
 from fleet.wire import keys
 from fleet.wire import messages as m
 
@@ -261,6 +262,58 @@ def test_data_ends_a_direct_bus_wait_for_data():
             time.sleep(0.01)
         assert node.poll(0.05, wake_only=True) == []
         assert [(r.msg, r.stamp) for r in node.poll(0.0)] == [(b, 2), (a, 3)]
+
+
+_KEEP_SCRIPT = """
+import json, sys, threading, time
+from fleet.runtime import transport as tr
+from fleet.wire import keys
+from fleet.wire.runtime import Tick
+import zenoh
+direct = sys.argv[1] == "direct"
+local, seen, done = threading.local(), [], threading.Event()
+def count(sample):
+    local.n = getattr(local, "n", 0) + 1
+    seen.append((threading.get_ident(), local.n))
+    if len(seen) == 20:
+        done.set()
+ep = tr.free_endpoint()
+with tr.open_session(tr.router_config([ep])) as rs, tr.open_session(tr.client_config([ep])) as cs:
+    node, clock = tr.Bus(cs, "t1", direct=direct), tr.Bus(rs, "t1")
+    node.subscribe(keys.CLOCK_TICK, wake=True)
+    sub = cs.declare_subscriber("t1/probe", zenoh.handlers.Callback(count, indirect=False))
+    time.sleep(0.2)
+    for k in range(3):
+        clock.publish(Tick(k, False, 0.0, 1.0, ()), k)
+    ticks = []
+    while len(ticks) < 3:
+        ticks += node.poll(5.0)
+    for _ in range(20):
+        rs.put("t1/probe", b"x")
+    assert done.wait(10)
+print(json.dumps({"kept": len(tr._KEPT), "seen": seen}))
+"""
+
+
+@pytest.mark.parametrize("bus", ["fifo", "direct"])
+def test_a_vehicles_bus_keeps_the_python_thread_state_of_zenohs_thread(bus):
+    """zenoh-python takes the GIL on its own thread with ``PyGILState_Ensure``: without a thread
+    state kept, each callback there runs in a new one (a thread-local value is gone at the
+    next callback); once a direct bus's tick callback has run (:func:`keep_thread_state`), the
+    state stays (the value counts on). In a fresh process with a node's Zenoh runtime."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, ZENOH_RUNTIME=NODE_ZENOH_RUNTIME)
+    out = subprocess.run([sys.executable, "-c", _KEEP_SCRIPT, bus], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    got = json.loads(out.stdout.splitlines()[-1])
+    counts = [n for _, n in got["seen"]]
+    if bus == "fifo":  # its callbacks run on a Python thread: Zenoh's keeps no state
+        assert got["kept"] == 0 and counts == [1] * 20
+    else:
+        assert got["kept"] == 1 and counts == list(range(1, 21))
 
 
 def test_a_close_that_times_out_is_a_log_line_and_errors_inside_still_propagate(caplog):

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import base64
 import contextlib
+import ctypes
 import functools
 import hmac
 import json
@@ -38,6 +39,7 @@ from collections import Counter, OrderedDict
 from collections.abc import Iterable, Iterator
 from hashlib import blake2b
 from pathlib import Path
+from threading import get_ident
 from typing import Any, NamedTuple
 
 import zenoh
@@ -74,6 +76,27 @@ _STAMP = struct.Struct("<q")
 _PUT = zenoh.SampleKind.PUT
 _AT = struct.Struct("<d")
 _wire = fast.wire
+
+
+_KEPT: set[int] = set()  # threads of Zenoh's whose Python thread state keep_thread_state kept
+
+
+def keep_thread_state() -> None:
+    """Keep the calling thread's Python thread state for the life of the process.
+
+    Called on a thread of Zenoh's inside a callback: zenoh-python takes the GIL there with
+    ``PyGILState_Ensure``, which on a thread without a thread state of its own makes one and
+    deletes it again at the matching release, so every sample handed over on Zenoh's thread
+    (a vehicle's bus, :class:`Bus` ``direct``) paid for a new thread state: a ``gettid`` call,
+    and for a Python callback a 16 KB frame stack mapped and unmapped (``strace -k`` of a robot:
+    ``_PyObject_ArenaMmap`` under ``_PyThreadState_BumpFramePointerSlow``, ``munmap`` under
+    ``tstate_delete_common``). One ``PyGILState_Ensure`` never released keeps the state: later
+    ones find it and only take the GIL. Measured at 100 robots in lockstep (half the robots of
+    each run with it, README): Zenoh's thread 10-15 % less CPU a tick. A thread that ends
+    leaves its (small) state behind; Zenoh's node runtime has one thread (``NODE_ZENOH_RUNTIME``
+    in :mod:`fleet.runtime.host`)."""
+    _KEPT.add(get_ident())
+    ctypes.pythonapi.PyGILState_Ensure()
 
 
 # ----------------------------------------------------------------------------- configuration
@@ -343,9 +366,11 @@ class Bus:
         """
         k = keys.subscriber_key(self.run, pattern)
         if wake:
-            q = self._q
+            q, keep = self._q, self.direct
 
             def on_sample(sample: zenoh.Sample) -> None:
+                if keep and get_ident() not in _KEPT:  # on Zenoh's thread: see keep_thread_state
+                    keep_thread_state()
                 q.put((_DATA, sample))
 
             self._subs.append(self.session.declare_subscriber(k, zenoh.handlers.Callback(on_sample, indirect=not self.direct)))

@@ -383,3 +383,78 @@ def test_the_manifest_walk_counts_what_the_subscriptions_match(recs, subs, area)
     got = inbox._walk(manifest, area)  # area: the cell ids of the node's area
     assert got == _wanted_by_rule(inbox, manifest, area)
     assert inbox._walk(manifest, area) == got  # and again, from the caches
+
+
+@given(
+    recs=st.lists(
+        st.tuples(
+            st.sampled_from(_TYPES + (m.RadioStats.TYPE,)),
+            st.sampled_from((0, 2, 3, 5, 7)),
+            st.sampled_from((-1, 5, 6, 7)),
+            st.integers(1, 3),
+        ),
+        min_size=1,
+        max_size=40,
+    ),
+    subs=st.lists(st.sampled_from(_PATTERNS), min_size=1, max_size=3, unique=True),
+    area=st.none() | st.frozensets(st.sampled_from((5, 6, 7))),
+)
+@settings(max_examples=500, deadline=None)
+def test_a_node_that_hears_no_ground_topic_waits_for_the_same_in_the_vehicles_tick(recs, subs, area):
+    """The vehicles' tick leaves out the records of the ground types (truth, telemetry, radio
+    counters) and nothing else; a node whose subscriptions take none of them
+    (:func:`fleet.wire.runtime.hears_ground`) waits for exactly what it waits for in the whole
+    tick; one that takes some is told so (and listens to the whole tick)."""
+    from fleet.runtime.inbox import Inbox
+
+    node = EchoNode(0)
+    node.subscriptions = tuple(subs)
+    inbox = Inbox(node, _SCENARIO, FakeBus())
+    manifest = rm.merge([tuple(recs)])
+    short = rm.vehicle_manifest(manifest)
+    ground = {m.Truth.TYPE, m.Telemetry.TYPE, m.RadioStats.TYPE}
+    assert short == tuple(r for r in manifest if r[0] not in ground)
+    full, part = inbox._walk(manifest, area), inbox._walk(short, area)
+    if not rm.hears_ground(subs):
+        assert part == full
+    elif full != part:
+        assert any(rm.manifest_topic(t, r) in dict(full) for t, r, _, _ in manifest if t in ground)
+
+
+def test_vehicles_listen_to_the_vehicles_tick_unless_they_subscribe_to_a_ground_topic():
+    from fleet.runtime.host import tick_topic
+
+    robot = nodes.build("robot", _SCENARIO, 0, 3, None)
+    assert tick_topic(robot) == keys.CLOCK_VEHICLE_TICK
+    robot.subscriptions = robot.subscriptions + ("robot/4/*",)  # takes robot/4/truth, a ground topic
+    assert tick_topic(robot) == keys.CLOCK_TICK
+    assert tick_topic(nodes.build("positioning", _SCENARIO, 0, 0, None)) == keys.CLOCK_TICK  # not a vehicle
+    t = rm.Tick(7, False, 0.0, 1.0, ((m.SimState.TYPE, 3, 5, 1), (m.Truth.TYPE, 3, -1, 1), (m.PoseFix.TYPE, 3, -1, 1)))
+    v = rm.vehicle_tick(t)
+    assert isinstance(v, rm.Tick) and m.topic_of(v) == keys.CLOCK_VEHICLE_TICK and m.decode(m.encode(v)) == v
+    assert (v.tick, v.final, v.manifest) == (7, False, ((m.SimState.TYPE, 3, 5, 1), (m.PoseFix.TYPE, 3, -1, 1)))
+
+
+_CHUNKS = ("a", "b", "*", "**")
+
+
+def _topics(max_len):
+    import itertools
+
+    return ["/".join(t) for n in range(1, max_len + 1) for t in itertools.product("abc", repeat=n)]
+
+
+_ALL_TOPICS = _topics(6)
+
+
+@given(
+    a=st.lists(st.sampled_from(_CHUNKS), min_size=1, max_size=3).map("/".join),
+    b=st.lists(st.sampled_from(_CHUNKS), min_size=1, max_size=3).map("/".join),
+)
+@settings(max_examples=300, deadline=None)
+def test_two_patterns_intersect_exactly_when_a_topic_matches_both(a, b):
+    """:func:`fleet.wire.keys.intersect` against the search over every topic of up to 6 chunks
+    of ``a``, ``b`` and ``c`` (a witness needs no more chunks than the two patterns have
+    that are not ``**``, and no other names)."""
+    witness = any(keys.matches(a, t) and keys.matches(b, t) for t in _ALL_TOPICS)
+    assert keys.intersect(a, b) == keys.intersect(b, a) == witness

@@ -101,7 +101,9 @@ def _payloads(n: int) -> dict[str, Any]:
 
 def _tick_payloads(n: int, cells_of: list[int]) -> dict[tuple[bool, bool, bool], bytes]:
     """The lockstep tick's payload by what tick ``k - 1`` held (simulator states, fixes,
-    radio statistics): a manifest of the records the emulator's would list at ``n`` robots."""
+    radio statistics): the vehicles' tick of the emulator at ``n`` robots, its manifest the
+    records the emulator's would list but the vehicles' reports to the ground
+    (:class:`fleet.wire.runtime.VehicleTick`)."""
     from fleet.wire import messages as m
     from fleet.wire import runtime as rt
 
@@ -115,7 +117,7 @@ def _tick_payloads(n: int, cells_of: list[int]) -> dict[tuple[bool, bool, bool],
                     recs += [(m.SimState.TYPE, i, cells_of[i], 1)] if sims else []
                     recs += [(m.PoseFix.TYPE, i, -1, 1)] if fixes else []
                     recs += [(m.RadioStats.TYPE, i, -1, 1)] if stats else []
-                out[(sims, fixes, stats)] = m.encode(rt.Tick(1, False, 0.0, 1.0, rt.merge([tuple(recs)])))
+                out[(sims, fixes, stats)] = m.encode(rt.vehicle_tick(rt.Tick(1, False, 0.0, 1.0, rt.merge([tuple(recs)]))))
     return out
 
 

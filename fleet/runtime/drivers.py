@@ -23,7 +23,7 @@ from fleet.runtime.supervisor import SUPERVISE_S, Supervisor
 from fleet.runtime.transport import Bus
 from fleet.scenario import faults
 from fleet.wire.messages import FaultCommand
-from fleet.wire.runtime import Done, Tick
+from fleet.wire.runtime import Done, Tick, vehicle_tick
 
 STALL_S = 120.0  # lockstep: no tick completed for this long means something is wrong: stop
 STOP_CUT_S = 2.0  # lockstep, after a signal: how long the final tick may take before it is cut
@@ -35,6 +35,13 @@ TICK_EPS_S = 1e-9  # realtime: slack when a control message's sim time is compar
 RESPAWN_WAIT_S = 5.0  # a restart: how long to wait for the old process's token and newest truth to be seen
 RESTART_READY_S = 60.0  # lockstep: how long a restarted process may take to be up before its tick goes out
 RESTART_LEAD_S = 3.0  # realtime: a restart after a kill starts its process this long (wall) before its tick
+
+
+def publish_tick(bus: Bus, t: Tick) -> None:
+    """Publish clock message ``t`` for every node, and its copy for the vehicles
+    (:class:`fleet.wire.runtime.VehicleTick`)."""
+    bus.publish(t)
+    bus.publish(vehicle_tick(t))
 
 
 class ClockDriver:
@@ -219,7 +226,7 @@ class ClockDriver:
         for msg in step.controls:
             self.bus.publish(msg, k - 1)
             say(f"\nforwarded {type(msg).__name__} at tick {k}: {_short(msg)}")
-        self.bus.publish(step.tick)
+        publish_tick(self.bus, step.tick)
 
     def lockstep(self) -> None:
 
@@ -301,7 +308,7 @@ class ClockDriver:
         rt = Realtime(epoch, self.s.run.tick_s, self.rate)
         self.epoch_s = epoch
         out.cpu_first = time.process_time()
-        self.bus.publish(Tick(0, False, epoch, self.rate, ()))
+        publish_tick(self.bus, Tick(0, False, epoch, self.rate, ()))
         out.t_first = time.monotonic() + (epoch - time.time())
         queued: list[tuple[float, Any]] = []
         out.forwarded = []
@@ -338,7 +345,7 @@ class ClockDriver:
                 # stop at the wall clock's tick, but a run behind the clock stops where its
                 # vehicles are (+1), never past its end (a tick the nodes' run checks refuse)
                 reached = max(self.truth_tick.values(), default=0) + 1
-                self.bus.publish(Tick(min(max(k_now, 0), reached, self.s.ticks), True, epoch, self.rate, ()))
+                publish_tick(self.bus, Tick(min(max(k_now, 0), reached, self.s.ticks), True, epoch, self.rate, ()))
                 final_sent = True
                 deadline = now + COLLECT_TIMEOUT_S
             if deadline is not None and now > deadline:

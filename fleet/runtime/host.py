@@ -23,6 +23,9 @@ At the end (``Tick(final)``, or the last realtime tick) the node's ``finish()`` 
 The process dies with the launcher (parent-death signal, plus a parent-pid check) and runs a
 little nicer than it: the launcher is the router and the clock, everyone's critical path.
 
+A vehicle listens to the vehicles' copy of each tick (:func:`tick_topic`): the same tick, its
+manifest without the records of the vehicles' reports to the ground, which no vehicle waits for.
+
 A vehicle's data arrives in one queue that Zenoh's thread fills (a direct
 :class:`fleet.runtime.transport.Bus`), a service's or the recorder's in FIFO channels that
 Zenoh fills without the GIL; only clock ticks wake the loop, but for a lockstep tick whose
@@ -69,7 +72,7 @@ from fleet.runtime.outbox import Outbox
 from fleet.runtime.transport import Received
 from fleet.wire import keys
 from fleet.wire.limits import CAUSES
-from fleet.wire.runtime import NodeReport, Tick
+from fleet.wire.runtime import NodeReport, Tick, hears_ground
 
 log = logging.getLogger("fleet.runtime.host")
 
@@ -200,7 +203,7 @@ class Host:
     # -------------------------------------------------------------- clocks
 
     def run(self) -> int:
-        self.bus.subscribe(keys.CLOCK_TICK, wake=True)
+        self.bus.subscribe(tick_topic(self.node), wake=True)
         self.inbox.subscribe()
         token = self.bus.alive(self.node.name)
         self.startup_s = time.time() - _T_START
@@ -354,6 +357,15 @@ class Host:
             self.bus.cell_changes,
             tuple((CAUSES.index(c), n) for c, n in sorted(self.bus.malformed_by_cause.items()) if c in CAUSES),
         )
+
+
+def tick_topic(node: Any) -> str:
+    """The clock topic ``node`` listens to: a vehicle's tick (its manifest without the
+    vehicles' reports to the ground, :class:`fleet.wire.runtime.VehicleTick`) for a vehicle
+    that subscribes to none of them; the whole tick for every other node."""
+    if nodes.kind(node.kind).vehicle and not hears_ground(node.subscriptions):
+        return keys.CLOCK_VEHICLE_TICK
+    return keys.CLOCK_TICK
 
 
 def node_nice(k: nodes.Kind) -> int:

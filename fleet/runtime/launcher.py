@@ -49,7 +49,7 @@ from fleet import scenario as sc
 from fleet.runtime import RunError, auth, multihost, rundesc, transport
 from fleet.runtime.children import Child, Gate, process_age_s, quiet_logging, say, spawn, spawn_method, stop_children
 from fleet.runtime.collector import Collector
-from fleet.runtime.drivers import ClockDriver
+from fleet.runtime.drivers import ClockDriver, publish_tick
 from fleet.runtime.outcome import Outcome
 from fleet.runtime.progress import Progress
 from fleet.runtime.rundir import log_name, new_run_dir, write_run_json
@@ -254,7 +254,7 @@ class Launcher:
                             )
                             clocks.lockstep() if self.clock == "lockstep" else clocks.realtime()
                         else:  # stopped or failed before tick 0: let the nodes that are up finish
-                            bus.publish(Tick(0, True, 0.0, self.rate, ()))
+                            publish_tick(bus, Tick(0, True, 0.0, self.rate, ()))
                         self.collector.collect_rest(self.pump, self.sup, bus, self.out)
                         if self.clock == "realtime" and self.out.t_first is not None:
                             self.out.completed = self.collector.ran(self.sup)  # the final reports that came late count too

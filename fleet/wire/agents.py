@@ -63,6 +63,7 @@ class AgentTelemetry:
 
     TYPE: ClassVar[int] = 31
     TOPIC: ClassVar[str] = keys.AGENT_TELEMETRY
+    GROUND: ClassVar[bool] = True
     robot_id: int
     tick: int
     t_s: float

@@ -114,9 +114,25 @@ def _match(p: list[str], t: list[str]) -> bool:
     return (p[0] == "*" or p[0] == t[0]) and _match(p[1:], t[1:])
 
 
+def intersect(a: str, b: str) -> bool:
+    """Whether some topic matches both patterns ``a`` and ``b`` (``*``, ``**`` as in :func:`matches`)."""
+    return _meet(a.split("/"), b.split("/"))
+
+
+def _meet(p: list[str], q: list[str]) -> bool:
+    if p and p[0] == "**":
+        return _meet(p[1:], q) or (bool(q) and _meet(p, q[1:]))
+    if q and q[0] == "**":
+        return _meet(p, q[1:]) or (bool(p) and _meet(p[1:], q))
+    if not p or not q:
+        return not p and not q
+    return (p[0] == "*" or q[0] == "*" or p[0] == q[0]) and _meet(p[1:], q[1:])
+
+
 # ----------------------------------------------------------------------------- runtime (launcher, node hosts)
 # In these templates {robot_id} is filled with a *node id* (fleet.nodes.node_id).
 CLOCK_TICK = "clock/tick"  # coordinator -> every node: tick k and what was sent during tick k - 1
+CLOCK_VEHICLE_TICK = "clock/vehicle-tick"  # the same tick for the vehicles: their reports to the ground left out
 CLOCK_DONE = "clock/done/{robot_id}"  # node -> coordinator: tick k finished, what it sent
 RUNTIME_REPORT = "runtime/{robot_id}/report"  # node -> launcher, once at the end
 REQUEST = "request"  # tools publish a control message at request/<topic>; the launcher forwards it

@@ -45,7 +45,10 @@ def register(cls: type) -> type:
     marks a stream between nodes that the next message replaces (a radio state, a camera fix,
     the target's state): under the realtime clock the fabric may drop it on its way to a
     receiver that cannot keep up, rather than hold up everyone's traffic
-    (:class:`fleet.runtime.transport.Bus`). Subsystems register their own messages this way,
+    (:class:`fleet.runtime.transport.Bus`). ``GROUND = True`` marks a vehicle's report to the
+    ground side (launcher, services, recorder) that no vehicle subscribes to (its truth,
+    telemetry, radio counters): the vehicles' lockstep tick leaves its manifest records out
+    (:class:`fleet.wire.runtime.VehicleTick`). Subsystems register their own messages this way,
     without editing this module.
     """
     if hasattr(cls, "PLACE") != keys.is_spatial(keys.pattern(cls.TOPIC)):
@@ -234,6 +237,7 @@ class Truth:
 
     TYPE: ClassVar[int] = 2
     TOPIC: ClassVar[str] = keys.TRUTH
+    GROUND: ClassVar[bool] = True
     robot_id: int
     tick: int
     t_s: float
@@ -254,6 +258,7 @@ class Telemetry:
 
     TYPE: ClassVar[int] = 3
     TOPIC: ClassVar[str] = keys.TELEMETRY
+    GROUND: ClassVar[bool] = True
     robot_id: int
     tick: int
     t_s: float
@@ -299,6 +304,7 @@ class RadioStats:
 
     TYPE: ClassVar[int] = 6
     TOPIC: ClassVar[str] = keys.STATS
+    GROUND: ClassVar[bool] = True
     robot_id: int
     tick: int
     sent: int

@@ -35,7 +35,7 @@ def manifest_entry(msg: Any) -> tuple[int, int]:
 def data_patterns() -> tuple[str, ...]:
     """Subscription patterns of every registered message but the runtime's own (a recorder
     that hears everything the nodes say)."""
-    own = {Tick.TYPE, Done.TYPE, NodeReport.TYPE}
+    own = {Tick.TYPE, VehicleTick.TYPE, Done.TYPE, NodeReport.TYPE}
     return tuple(sorted({keys.pattern(c.TOPIC) for c in m.registered_types() if c.TYPE not in own}))
 
 
@@ -71,6 +71,53 @@ class Tick:
     epoch_s: float
     rate: float
     manifest: tuple[tuple[int, int, int, int], ...]
+
+
+@m.register
+@dataclass(frozen=True)
+class VehicleTick(Tick):
+    """Coordinator -> vehicles: the same tick, its manifest without the records of the
+    vehicles' reports to the ground (``GROUND`` types, :func:`fleet.wire.messages.register`),
+    which no vehicle subscribes to (:func:`vehicle_manifest`). At 100 robots that leaves
+    ~150 of ~360 records: each vehicle copies, checks, decodes and walks 5 KB a tick instead
+    of 12. A vehicle whose subscriptions take a ground type listens to the whole tick
+    (:func:`hears_ground`)."""
+
+    TYPE: ClassVar[int] = 14
+    TOPIC: ClassVar[str] = keys.CLOCK_VEHICLE_TICK
+
+
+_GROUND: dict[int, bool] = {}  # type id -> whether it is a GROUND type
+
+
+def _is_ground(type_id: int) -> bool:
+    got = _GROUND.get(type_id)
+    if got is None:
+        try:
+            got = bool(getattr(m.type_by_id(type_id), "GROUND", False))
+        except KeyError:  # not a type of this process: kept (a vehicle may know it)
+            got = False
+        _GROUND[type_id] = got
+    return got
+
+
+def vehicle_manifest(manifest: Manifest) -> Manifest:
+    """``manifest`` without the records of ``GROUND`` types (in the same order)."""
+    return tuple(r for r in manifest if not _is_ground(r[0]))
+
+
+def vehicle_tick(t: Tick) -> VehicleTick:
+    """The vehicles' copy of tick ``t`` (:class:`VehicleTick`)."""
+    return VehicleTick(t.tick, t.final, t.epoch_s, t.rate, vehicle_manifest(t.manifest))
+
+
+def hears_ground(patterns: Iterable[str]) -> bool:
+    """Whether subscriptions ``patterns`` take any topic of a registered ``GROUND`` type (such
+    a node needs the whole tick: the vehicles' one does not list what it waits for)."""
+    pats = tuple(patterns)
+    return any(
+        keys.intersect(p, keys.pattern(c.TOPIC)) for c in m.registered_types() if getattr(c, "GROUND", False) for p in pats
+    )
 
 
 @m.register

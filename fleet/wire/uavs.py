@@ -44,6 +44,7 @@ class UAVTelemetry:
 
     TYPE: ClassVar[int] = 41
     TOPIC: ClassVar[str] = keys.UAV_TELEMETRY
+    GROUND: ClassVar[bool] = True
     robot_id: int
     tick: int
     t_s: float

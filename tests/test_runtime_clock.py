@@ -329,7 +329,7 @@ def test_a_member_that_finds_several_ticks_queued_runs_the_newest_only():
 # ----------------------------------------------------------------------------- what a node waits for
 
 _SCENARIO = load("ch4-flock-30")
-_TYPES = (m.SimState.TYPE, m.Truth.TYPE, m.Telemetry.TYPE, m.TargetState.TYPE, m.Impair.TYPE, m.PoseFix.TYPE)
+_TYPES = (m.SimState.TYPE, m.Truth.TYPE, m.Telemetry.TYPE, m.TargetState.TYPE, m.Impair.TYPE, m.PoseFix.TYPE, m.RadioStats.TYPE)
 _PATTERNS = (
     keys.ROBOT_SIM,
     keys.ROBOT_TRUTH,
@@ -360,15 +360,17 @@ def _wanted_by_rule(inbox, manifest, ids):
     return list(counts.items())
 
 
-@given(
-    recs=st.lists(
-        st.tuples(st.sampled_from(_TYPES), st.sampled_from((0, 2, 3, 5, 7)), st.sampled_from((-1, 5, 6, 7)), st.integers(1, 3)),
-        min_size=1,
-        max_size=40,
-    ),
-    subs=st.lists(st.sampled_from(_PATTERNS), min_size=1, max_size=3, unique=True),
-    area=st.none() | st.frozensets(st.sampled_from((5, 6, 7))),
+# manifest records (type, robot id, cell id, count), subscriptions and areas (cell ids) to walk
+_RECORDS = st.lists(
+    st.tuples(st.sampled_from(_TYPES), st.sampled_from((0, 2, 3, 5, 7)), st.sampled_from((-1, 5, 6, 7)), st.integers(1, 3)),
+    min_size=1,
+    max_size=40,
 )
+_SUBS = st.lists(st.sampled_from(_PATTERNS), min_size=1, max_size=3, unique=True)
+_AREA = st.none() | st.frozensets(st.sampled_from((5, 6, 7)))
+
+
+@given(recs=_RECORDS, subs=_SUBS, area=_AREA)
 @settings(max_examples=500, deadline=None)
 def test_the_manifest_walk_counts_what_the_subscriptions_match(recs, subs, area):
     """:meth:`Inbox.wanted` skips the records of types and ids no subscription can match by
@@ -385,20 +387,7 @@ def test_the_manifest_walk_counts_what_the_subscriptions_match(recs, subs, area)
     assert inbox._walk(manifest, area) == got  # and again, from the caches
 
 
-@given(
-    recs=st.lists(
-        st.tuples(
-            st.sampled_from(_TYPES + (m.RadioStats.TYPE,)),
-            st.sampled_from((0, 2, 3, 5, 7)),
-            st.sampled_from((-1, 5, 6, 7)),
-            st.integers(1, 3),
-        ),
-        min_size=1,
-        max_size=40,
-    ),
-    subs=st.lists(st.sampled_from(_PATTERNS), min_size=1, max_size=3, unique=True),
-    area=st.none() | st.frozensets(st.sampled_from((5, 6, 7))),
-)
+@given(recs=_RECORDS, subs=_SUBS, area=_AREA)
 @settings(max_examples=500, deadline=None)
 def test_a_node_that_hears_no_ground_topic_waits_for_the_same_in_the_vehicles_tick(recs, subs, area):
     """The vehicles' tick leaves out the records of the ground types (truth, telemetry, radio

@@ -92,7 +92,7 @@ def keep_thread_state() -> None:
     ``_PyObject_ArenaMmap`` under ``_PyThreadState_BumpFramePointerSlow``, ``munmap`` under
     ``tstate_delete_common``). One ``PyGILState_Ensure`` never released keeps the state: later
     ones find it and only take the GIL. Measured at 100 robots in lockstep (half the robots of
-    each run with it, README): Zenoh's thread 10-15 % less CPU a tick. A thread that ends
+    each run with it, README): Zenoh's thread 10-12 % less CPU a tick. A thread that ends
     leaves its (small) state behind; Zenoh's node runtime has one thread (``NODE_ZENOH_RUNTIME``
     in :mod:`fleet.runtime.host`)."""
     _KEPT.add(get_ident())

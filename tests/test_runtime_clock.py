@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from fleet import nodes
 from fleet.runtime.clock import Lockstep, Realtime
 from fleet.runtime.host import Host
-from fleet.runtime.transport import Received
+from fleet.runtime.transport import Outgoing, Received
 from fleet.scenario import load
 from fleet.wire import keys
 from fleet.wire import messages as m
@@ -172,6 +172,7 @@ class FakeBus:
     def __init__(self):
         self.inbox: list[Received] = []
         self.sent: list[tuple[m.Message, int | None]] = []
+        self.events: list[tuple[str, m.Message]] = []  # ("ready" | "sent", message), in order
         self.malformed = 0
         self.malformed_by_cause = collections.Counter()
         self.received: dict[str, int] = {}
@@ -182,8 +183,16 @@ class FakeBus:
         return out
 
     def publish(self, msg, k=None):
-        self.sent.append((msg, k))
+        self.put(self.prepare(msg, k))
         return m.topic_of(msg), None
+
+    def prepare(self, msg, k=None):
+        self.events.append(("ready", msg))
+        return Outgoing(None, msg, k, m.topic_of(msg), None)  # the message and its stamp, sent by put
+
+    def put(self, out):
+        self.events.append(("sent", out.payload))
+        self.sent.append((out.payload, out.attachment))
 
     def flush(self):
         self.sent.append(("flush", None))
@@ -299,6 +308,9 @@ def test_host_runs_ticks_and_reports_counts():
     assert totals[(m.SimState.TYPE, 0)] == 2 and totals[(rm.NodeReport.TYPE, nodes.node_id("robot", 0))] == 1
     stamps = {k for msg, k in bus.sent if isinstance(msg, m.SimState)}
     assert stamps == {0, 1}
+    # a tick's outputs and its Done all made ready, then sent back to back (one batch for Zenoh)
+    tick0 = bus.events[: bus.events.index(("sent", dones[0])) + 1]
+    assert [e for e, _ in tick0] == ["ready"] * 3 + ["sent"] * 3 and [x for _, x in tick0[3:]] == [x for _, x in tick0[:3]]
     report = [msg for msg, _ in bus.sent if isinstance(msg, rm.NodeReport)][0]
     assert report.ticks == 2 and math.isfinite(report.cpu_s)
 

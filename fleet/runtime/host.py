@@ -194,10 +194,8 @@ class Host:
         t0 = time.perf_counter()
         out = self.node.tick(k, inbox)
         self.compute_s += time.perf_counter() - t0
-        counts = self.outbox.send(out, k)
         self.inbox.follow(k)  # before Done(k): in force when tick k + 1 is published
-        if self.clock == "lockstep":  # the realtime clock waits for nobody
-            self.outbox.done(k, counts)
+        self.outbox.send(out, k, done=self.clock == "lockstep")  # the realtime clock waits for nobody
         self.ticks_run += 1
 
     # -------------------------------------------------------------- clocks

@@ -250,6 +250,17 @@ def read_stamp(att: bytes | None) -> int | None:
 # ----------------------------------------------------------------------------- the bus
 
 
+class Outgoing(NamedTuple):
+    """A message ready to be sent (:meth:`Bus.prepare`): its publisher, payload, attachment
+    (stamp and signature), topic and cell."""
+
+    pub: Any
+    payload: bytes
+    attachment: bytes | None
+    topic: str
+    cell: cells.Cell | None
+
+
 class Received(NamedTuple):
     """A decoded, validated sample: its topic, the message, the tick it was published in,
     and the cell it was published under (spatial topics with cells on, else ``None``)."""
@@ -460,6 +471,15 @@ class Bus:
     def publish(self, msg: m.Message, k: int | None = None) -> tuple[str, cells.Cell | None]:
         """Publish a message on its topic, stamped with tick ``k`` and, on a bus with the
         run's secret, signed; return (topic, cell)."""
+        out = self.prepare(msg, k)
+        self.put(out)
+        return out.topic, out.cell
+
+    def prepare(self, msg: m.Message, k: int | None = None) -> Outgoing:
+        """What :meth:`publish` sends, made ready (encoded, stamped, signed) but not sent: a
+        node makes a tick's messages ready, then :meth:`put` sends them back to back, so that
+        Zenoh's thread, woken by the first, finds the others there too and writes them to the
+        socket in one batch."""
         topic = m.topic_of(msg)
         cell = self.cell_of(msg)
         payload = m.encode(msg)
@@ -467,9 +487,12 @@ class Bus:
         pub, key_expr = self._publisher(topic, cell, type(msg))
         if self.secret is not None:
             att += sign(self.secret, key_expr, payload, att)
-        pub.put(payload, attachment=att or None)
-        self.published[topic] += 1
-        return topic, cell
+        return Outgoing(pub, payload, att or None, topic, cell)
+
+    def put(self, out: Outgoing) -> None:
+        """Send a message :meth:`prepare` made ready."""
+        out.pub.put(out.payload, attachment=out.attachment)
+        self.published[out.topic] += 1
 
     def flush(self, timeout_s: float = FLUSH_S) -> bool:
         """Wait until what this session has published has reached the router: a query sent

@@ -16,7 +16,8 @@ fix for every robot on its key at the positioning service's rate, as the other t
 
 The *lockstep floor* is the same processes on the lockstep clock's pattern: the bench process
 is the coordinator too (as the launcher is), it publishes tick ``k`` (a payload of the size
-the emulator's tick has at ``N`` robots: its manifest of every robot's records) and, when
+the emulator's vehicles' tick has at ``N`` robots: its manifest of every robot's records but
+their reports to the ground) and, when
 every floor robot's ``Done`` of tick ``k`` is in, tick ``k + 1``; on tick ``k`` a floor robot
 reads what has arrived, publishes what a robot publishes and its ``Done`` (every sample with
 ``BLOCK``, as a lockstep node), and waits for nothing else. Its RTF is how fast a lockstep
@@ -66,12 +67,46 @@ PARTS = ("control", "decode/encode", "signing", "zenoh calls", "compiled receivi
 # ----------------------------------------------------------------------------- one floor run
 
 
-def _congestion(topic: str, clock: str = "realtime") -> Any:
-    """Zenoh's congestion control for ``topic`` as a node of ``clock`` publishes it."""
+def _publisher(z: Any, run: str, topic: str, clock: str, cell: Any = None) -> Any:
+    """A publisher on ``topic`` (in ``cell``) with the congestion control a node of ``clock``
+    gives it (:func:`fleet.runtime.transport.congestion_control`)."""
     from fleet.runtime import transport
+    from fleet.wire import keys
     from fleet.wire import messages as m
 
-    return transport.congestion_control(m.type_of(topic), lossy=clock == "realtime")
+    cc = transport.congestion_control(m.type_of(topic), lossy=clock == "realtime")
+    return z.declare_publisher(keys.data_key(run, topic, cell), congestion_control=cc)
+
+
+def _every(s: Any) -> tuple[int, int, int]:
+    """Ticks between a robot's simulator states, between its radio statistics, and between
+    the positioning service's fixes, in scenario ``s``."""
+    tick_s = s.run.tick_s
+    return (
+        max(1, round(s.radio.period_s / tick_s)),
+        max(1, round(1.0 / tick_s)),
+        max(1, round(1.0 / (s.positioning.rate_hz * tick_s))),
+    )
+
+
+def _services(z: Any, run: str, n: int, s: Any, pay: dict[str, Any], clock: str) -> Any:
+    """The target's and the positioning service's part, on the router's session (publishers as
+    a node of ``clock`` declares them): ``serve(k)`` publishes the target's state at tick ``k``
+    and, at the positioning service's rate, every robot's fix."""
+    from fleet.wire import keys
+
+    p_target = _publisher(z, run, keys.TARGET, clock)
+    p_poses = [_publisher(z, run, keys.POSE.format(robot_id=i), clock) for i in range(n)]
+    fix_every = _every(s)[2]
+    att = bytes(STAMP_BYTES + TAG_BYTES)
+
+    def serve(k: int) -> None:
+        p_target.put(pay["target"], attachment=att)
+        if k % fix_every == 0:
+            for pub, payload in zip(p_poses, pay["poses"]):
+                pub.put(payload, attachment=att)
+
+    return serve
 
 
 def _cpu_s() -> float:
@@ -142,8 +177,7 @@ def _floor_robot(
     from fleet.wire import keys
 
     tick_s = s.run.tick_s
-    radio_every = max(1, round(s.radio.period_s / tick_s))
-    stats_every = max(1, round(1.0 / tick_s))
+    radio_every, stats_every, _ = _every(s)
     with transport.closing(transport.open_session(transport.client_config([endpoint]), timeout_s=60.0)) as z:
         data: queue.SimpleQueue[Any] = queue.SimpleQueue()  # as a vehicle's bus: one queue, fed on Zenoh's thread
 
@@ -155,14 +189,11 @@ def _floor_robot(
         sub_clock = z.declare_subscriber(keys.key(run, keys.CLOCK_TICK), zenoh.handlers.FifoChannel(transport.FIFO_CAPACITY))
         token = z.liveliness().declare_token(keys.liveliness_key(run, f"robot/{i}"))
 
-        def pub(topic: str, c: Any = None) -> Any:  # with the congestion control a node of this clock gives it
-            return z.declare_publisher(keys.data_key(run, topic, c), congestion_control=_congestion(topic, clock))
-
-        p_sim = pub(keys.sim(i), cell)
-        p_truth = pub(keys.TRUTH.format(robot_id=i))
-        p_tel = pub(keys.TELEMETRY.format(robot_id=i))
-        p_stats = pub(keys.STATS.format(robot_id=i))
-        p_done = pub(keys.CLOCK_DONE.format(robot_id=i)) if clock == "lockstep" else None
+        p_sim = _publisher(z, run, keys.sim(i), clock, cell)
+        p_truth = _publisher(z, run, keys.TRUTH.format(robot_id=i), clock)
+        p_tel = _publisher(z, run, keys.TELEMETRY.format(robot_id=i), clock)
+        p_stats = _publisher(z, run, keys.STATS.format(robot_id=i), clock)
+        p_done = _publisher(z, run, keys.CLOCK_DONE.format(robot_id=i), clock) if clock == "lockstep" else None
         (out.parent / f"ready-{i}").touch()
         tag = bytes(TAG_BYTES)
 
@@ -242,11 +273,8 @@ def _coordinate(
     for pat in (keys.ROBOT_TRUTH, keys.ROBOT_TELEMETRY):
         subs.append(z.declare_subscriber(keys.key(run, pat), zenoh.handlers.Callback(heard.put, indirect=False)))
 
-    def pub(topic: str) -> Any:  # as a lockstep node publishes it
-        return z.declare_publisher(keys.key(run, topic), congestion_control=_congestion(topic, "lockstep"))
-
-    p_tick, p_target = pub(keys.CLOCK_TICK), pub(keys.TARGET)
-    p_poses = [pub(keys.POSE.format(robot_id=i)) for i in range(n)]
+    p_tick = _publisher(z, run, keys.CLOCK_TICK, "lockstep")
+    serve = _services(z, run, n, s, pay, "lockstep")
     tag = bytes(TAG_BYTES)
     answered: set[str] = set()
     deadline = time.monotonic() + READY_TIMEOUT_S
@@ -260,18 +288,12 @@ def _coordinate(
     time.sleep(HELLO_S)  # the last answers of the roll call
     while not done.empty():
         done.get_nowait()
-    radio_every = max(1, round(s.radio.period_s / s.run.tick_s))
-    stats_every = max(1, round(1.0 / s.run.tick_s))
-    every = max(1, round(1.0 / (s.positioning.rate_hz * s.run.tick_s)))
-    att = bytes(STAMP_BYTES + TAG_BYTES)
+    radio_every, stats_every, fix_every = _every(s)
     c0, w0 = _cpu_s(), time.time()
     for k in range(ticks):
-        was = (k % radio_every == 0 and k > 0, k > 0 and (k - 1) % every == 0, k % stats_every == 0 and k > 0)
+        was = (k % radio_every == 0 and k > 0, k > 0 and (k - 1) % fix_every == 0, k % stats_every == 0 and k > 0)
         p_tick.put(tick_pay[was], attachment=LOCKSTEP_STAMP.pack(k, False) + tag)
-        p_target.put(pay["target"], attachment=att)
-        if k % every == 0:
-            for pub, payload in zip(p_poses, pay["poses"]):
-                pub.put(payload, attachment=att)
+        serve(k)
         got = 0
         while got < n:  # this tick's (a late answer to the roll call is not)
             d = done.get(timeout=READY_TIMEOUT_S)
@@ -300,20 +322,11 @@ def _pace(z: Any, run: str, n: int, ticks: int, s: Any, pay: dict[str, Any]) -> 
         z.put(keys.key(run, keys.CLOCK_TICK), struct.pack("<d", epoch))
         time.sleep(0.05)
     c0 = _cpu_s()
-    att = bytes(STAMP_BYTES + TAG_BYTES)
-    p_target = z.declare_publisher(keys.key(run, keys.TARGET), congestion_control=_congestion(keys.TARGET))
-    p_poses = [
-        z.declare_publisher(keys.key(run, t), congestion_control=_congestion(t))
-        for t in (keys.POSE.format(robot_id=i) for i in range(n))
-    ]
-    every = max(1, round(1.0 / (s.positioning.rate_hz * s.run.tick_s)))
+    serve = _services(z, run, n, s, pay, "realtime")
     for k in range(ticks):
         if (wait := epoch + k * s.run.tick_s - time.time()) > 0:
             time.sleep(wait)
-        p_target.put(pay["target"], attachment=att)
-        if k % every == 0:
-            for pub, payload in zip(p_poses, pay["poses"]):
-                pub.put(payload, attachment=att)
+        serve(k)
     return c0
 
 

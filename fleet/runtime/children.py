@@ -317,7 +317,7 @@ class Signals:
 
     def _on_signal(self, signum: int, frame: Any) -> None:
         now = time.monotonic()
-        if self.count and now - self.first_s < SAME_SIGNAL_S:
+        if now - self.first_s < SAME_SIGNAL_S:  # the first one again (never before a first: -inf)
             return
         if not self.count:
             self.first_s = now

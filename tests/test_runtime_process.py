@@ -93,6 +93,27 @@ def launched(tmp: Path, *args: str, env: dict[str, str] | None = None, wrap: tup
         run.cleanup()
 
 
+@contextmanager
+def _clock_held(run: Launched, robot: str = "robot/0", timeout_s: float = 60.0) -> Iterator[None]:
+    """Hold a lockstep run at its first tick while the body runs (a tool's requests, say):
+    ``robot``, once up (its log's "ready" line: subscribed, its token declared), is stopped
+    with SIGSTOP, so the clock waits for its ``Done`` of tick 0, and continued after. What the
+    body sends reaches the launcher before the ticks it is for, however fast the machine runs
+    the fleet (the body must end within the run's ``hang_timeout_s``, 10 s, or the clock goes
+    on without the robot)."""
+    pid = run.child_pids()[robot]
+    log = run.dir / f"{robot.replace('/', '-')}.log"
+    deadline = time.monotonic() + timeout_s
+    while " ready after " not in (log.read_text() if log.exists() else ""):
+        assert time.monotonic() < deadline and run.proc.poll() is None, f"{robot} did not get ready: {run.err()}"
+        time.sleep(0.02)
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        yield
+    finally:
+        os.kill(pid, signal.SIGCONT)
+
+
 def _gone(pids: dict[str, int], timeout_s: float = 10.0) -> list[str]:
     """Names of the processes still running after ``timeout_s``."""
     deadline = time.monotonic() + timeout_s
@@ -163,8 +184,8 @@ def test_thirty_robot_processes_run_ch4_flock_30_like_the_in_process_run(tmp_pat
 def test_live_impair_applies_at_its_tick_like_inproc_inject(tmp_path):
     imp = m.Impair(loss=0.5, latency_ms=100.0)
     with launched(tmp_path, "--robots", "5", "--duration-s", "10", "--no-record") as run:
-        run.info()
-        control.send(imp, run_dir=run.dir, connect=None, run=None, at_s=2.0)  # as the run's tool
+        with _clock_held(run):
+            control.send(imp, run_dir=run.dir, connect=None, run=None, at_s=2.0)  # as the run's tool
         assert run.wait() == 0, run.err()
         summ = run.summary()
     assert summ["live_changes"] == 1
@@ -184,9 +205,9 @@ def test_a_live_range_of_every_cell_and_back_keeps_the_run_equal_to_inproc(tmp_p
     back = sc.load("ch4-flock-30").radio.range_m
     changes = ((m.Impair(range_m=1e6), 1.0), (m.Impair(range_m=back), 2.5))
     with launched(tmp_path, "--robots", "5", "--duration-s", "4", "--no-record") as run:
-        run.info()
-        for imp, at in changes:
-            control.send(imp, run_dir=run.dir, connect=None, run=None, at_s=at)
+        with _clock_held(run):
+            for imp, at in changes:
+                control.send(imp, run_dir=run.dir, connect=None, run=None, at_s=at)
         assert run.wait() == 0, run.err()
         summ = run.summary()
     assert summ["live_changes"] == 2 and summ["robots_alive_at_end"] == 5
@@ -208,9 +229,9 @@ def test_live_faults_act_on_the_processes_like_the_same_faults_on_a_schedule(tmp
     from fleet.scenario import faults
 
     with launched(tmp_path, "--robots", "4", "--duration-s", "4", "--no-record") as run:
-        run.info()
-        for spec, at in (("kill:robot-1", "1"), ("restart:robot-1", "2")):
-            assert cli.main(["fault", spec, "--at-s", at, "--run-dir", str(run.dir)]) == 0
+        with _clock_held(run):
+            for spec, at in (("kill:robot-1", "1"), ("restart:robot-1", "2")):
+                assert cli.main(["fault", spec, "--at-s", at, "--run-dir", str(run.dir)]) == 0
         assert run.wait() == 0, run.err()
         summ = run.summary()
         log = run.err()

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from fleet import nodes
 from fleet.runtime.clock import Lockstep, Realtime
 from fleet.runtime.host import Host
-from fleet.runtime.transport import Outgoing, Received
+from fleet.runtime.transport import Outgoing, Received, run_limits
 from fleet.scenario import load
 from fleet.wire import keys
 from fleet.wire import messages as m
@@ -431,9 +431,63 @@ def test_vehicles_listen_to_the_vehicles_tick_unless_they_subscribe_to_a_ground_
     assert tick_topic(robot) == keys.CLOCK_TICK
     assert tick_topic(nodes.build("positioning", _SCENARIO, 0, 0, None)) == keys.CLOCK_TICK  # not a vehicle
     t = rm.Tick(7, False, 0.0, 1.0, ((m.SimState.TYPE, 3, 5, 1), (m.Truth.TYPE, 3, -1, 1), (m.PoseFix.TYPE, 3, -1, 1)))
-    v = rm.vehicle_tick(t)
+    v = rm.vehicle_tick(t, 30)
     assert isinstance(v, rm.Tick) and m.topic_of(v) == keys.CLOCK_VEHICLE_TICK and m.decode(m.encode(v)) == v
     assert (v.tick, v.final, v.manifest) == (7, False, ((m.SimState.TYPE, 3, 5, 1), (m.PoseFix.TYPE, 3, -1, 1)))
+
+
+def test_the_vehicles_tick_lists_a_fusion_step_s_fixes_as_one_record_and_the_robots_not_seen():
+    """A fix for 28 of 30 robots (and one robot's truth, a ground type) leaves one EVERY record
+    and two records of -1 in the vehicles' tick; the run's checks accept it, the codec gives it
+    back, and robot 4, not seen, waits for no fix where robot 3 waits for its own."""
+    from fleet.runtime.inbox import Inbox
+    from fleet.wire.limits import check
+
+    fixes = tuple((m.PoseFix.TYPE, r, -1, 1) for r in range(30) if r not in (4, 17))
+    t = rm.Tick(7, False, 0.0, 1.0, rm.merge([fixes, ((m.SimState.TYPE, 3, 5, 1), (m.Truth.TYPE, 3, -1, 1))]))
+    v = rm.vehicle_tick(t, 30)
+    P = m.PoseFix.TYPE
+    assert v.manifest == tuple(sorted([(m.SimState.TYPE, 3, 5, 1), (P, rm.EVERY, -1, 1), (P, 4, -1, -1), (P, 17, -1, -1)]))
+    assert m.decode(m.encode(v)) == v and check(v, run_limits(_SCENARIO)) is None
+    assert rm.expand(v.manifest, 30) == rm.vehicle_manifest(t.manifest)
+    waits = {}
+    for rid in (3, 4):
+        node = nodes.build("robot", _SCENARIO, 0, rid, None)
+        waits[rid] = dict(Inbox(node, _SCENARIO, FakeBus())._walk(v.manifest, None))
+    assert waits[3][keys.POSE.format(robot_id=3)] == 1 and keys.POSE.format(robot_id=4) not in waits[4]
+
+
+# a per-robot type's count for each of 30 ids (0: none): one count for most, others for a few
+_PER_ROBOT = st.builds(
+    lambda base, other: {r: other.get(r, base) for r in range(30)},
+    st.integers(0, 3),
+    st.dictionaries(st.integers(0, 29), st.integers(0, 3), max_size=20),
+)
+
+
+@given(fixes=_PER_ROBOT, truths=_PER_ROBOT, states=_PER_ROBOT, recs=_RECORDS, subs=_SUBS, area=_AREA)
+@settings(max_examples=500, deadline=None)
+def test_a_compacted_manifest_is_the_same_manifest_to_every_node(fixes, truths, states, recs, subs, area):
+    """:func:`fleet.wire.runtime.compact` of any manifest of a 30-robot run (per-robot types
+    with any share of the ids, other records beside them) is never longer, :func:`expand`
+    gives the manifest back, and a node with any subscriptions and area waits for the same
+    in it as in the manifest (the walk reads EVERY records, the counts below them, and drops
+    what sums to nothing)."""
+    from fleet.runtime.inbox import Inbox
+
+    per = [(m.PoseFix.TYPE, r, -1, c) for r, c in fixes.items() if c]
+    per += [(m.Truth.TYPE, r, -1, c) for r, c in truths.items() if c]
+    per += [(m.SimState.TYPE, r, 5 + r % 2, c) for r, c in states.items() if c]  # two cells
+    manifest = rm.merge([tuple(per), tuple(recs)])
+    short = rm.compact(manifest, 30)
+    assert len(short) <= len(manifest) and rm.expand(short, 30) == manifest
+    fix = [rec for rec in manifest if rec[0] == m.PoseFix.TYPE]
+    if len(fix) == 30 and len({(cell, c) for _, _, cell, c in fix}) == 1:  # one count for every id: one record
+        assert [rec for rec in short if rec[0] == m.PoseFix.TYPE] == [(m.PoseFix.TYPE, rm.EVERY, *fix[0][2:])]
+    node = EchoNode(0)
+    node.subscriptions = tuple(subs)
+    inbox = Inbox(node, _SCENARIO, FakeBus())
+    assert inbox._walk(short, area) == inbox._walk(manifest, area) == _wanted_by_rule(inbox, manifest, area)
 
 
 _CHUNKS = ("a", "b", "*", "**")

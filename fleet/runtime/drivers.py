@@ -37,11 +37,11 @@ RESTART_READY_S = 60.0  # lockstep: how long a restarted process may take to be 
 RESTART_LEAD_S = 3.0  # realtime: a restart after a kill starts its process this long (wall) before its tick
 
 
-def publish_tick(bus: Bus, t: Tick) -> None:
-    """Publish clock message ``t`` for every node, and its copy for the vehicles
-    (:class:`fleet.wire.runtime.VehicleTick`)."""
+def publish_tick(bus: Bus, t: Tick, robots: int) -> None:
+    """Publish clock message ``t`` for every node, and its copy for the vehicles of a run of
+    ``robots`` robots (:class:`fleet.wire.runtime.VehicleTick`)."""
     bus.publish(t)
-    bus.publish(vehicle_tick(t))
+    bus.publish(vehicle_tick(t, robots))
 
 
 class ClockDriver:
@@ -226,7 +226,7 @@ class ClockDriver:
         for msg in step.controls:
             self.bus.publish(msg, k - 1)
             say(f"\nforwarded {type(msg).__name__} at tick {k}: {_short(msg)}")
-        publish_tick(self.bus, step.tick)
+        publish_tick(self.bus, step.tick, self.s.run.robots)
 
     def lockstep(self) -> None:
 
@@ -308,7 +308,7 @@ class ClockDriver:
         rt = Realtime(epoch, self.s.run.tick_s, self.rate)
         self.epoch_s = epoch
         out.cpu_first = time.process_time()
-        publish_tick(self.bus, Tick(0, False, epoch, self.rate, ()))
+        publish_tick(self.bus, Tick(0, False, epoch, self.rate, ()), self.s.run.robots)
         out.t_first = time.monotonic() + (epoch - time.time())
         queued: list[tuple[float, Any]] = []
         out.forwarded = []
@@ -345,7 +345,9 @@ class ClockDriver:
                 # stop at the wall clock's tick, but a run behind the clock stops where its
                 # vehicles are (+1), never past its end (a tick the nodes' run checks refuse)
                 reached = max(self.truth_tick.values(), default=0) + 1
-                publish_tick(self.bus, Tick(min(max(k_now, 0), reached, self.s.ticks), True, epoch, self.rate, ()))
+                publish_tick(
+                    self.bus, Tick(min(max(k_now, 0), reached, self.s.ticks), True, epoch, self.rate, ()), self.s.run.robots
+                )
                 final_sent = True
                 deadline = now + COLLECT_TIMEOUT_S
             if deadline is not None and now > deadline:

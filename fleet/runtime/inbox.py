@@ -26,7 +26,7 @@ from fleet.runtime.transport import Received
 from fleet.sim.cells import cell_id
 from fleet.wire import keys
 from fleet.wire import messages as m
-from fleet.wire.runtime import Manifest, manifest_topic
+from fleet.wire.runtime import EVERY, Manifest, manifest_topic
 
 AREA_IDS_CACHE_MAX = 16  # areas whose cell ids are kept: a robot's area changes as it moves, so
 # the cache is cleared beyond this rather than grown without bound
@@ -42,6 +42,7 @@ class Inbox:
 
     def __init__(self, node: Any, s: Any, bus: Any):
         self.node, self.bus = node, bus
+        self.robots = s.run.robots  # the robot ids an EVERY record of a manifest stands for
         self._wants_cache: dict[str, bool] = {}
         self._wanted_cache: dict[tuple[int, Any], tuple[Manifest, list[tuple[str, int]]]] = {}
         self._record_topic: dict[tuple[int, int], str | None] = {}  # (type, id) -> its topic, if wanted
@@ -129,7 +130,9 @@ class Inbox:
     def _walk(self, manifest: Manifest, ids: frozenset[int] | None) -> list[tuple[str, int]]:
         """:meth:`wanted` uncached. The manifest is sorted by (type, robot id, cell), so the
         records of a type this node never subscribes to (most of a large run's: every robot's
-        truth and telemetry, the others' fixes) are skipped by bisection, not read."""
+        truth and telemetry, the others' fixes) are skipped by bisection, not read. An
+        :data:`fleet.wire.runtime.EVERY` record counts for each robot id of the run
+        (the vehicles' tick, :func:`fleet.wire.runtime.compact`)."""
         counts: dict[str, int] = {}
         topics = self._record_topic
         i, n = 0, len(manifest)
@@ -138,11 +141,20 @@ class Inbox:
             end = bisect_left(manifest, (typ + 1,), i)
             which = self._type_interest(typ)
             if which is not None:  # every id of the type, or these ids
+                e = i  # EVERY records sort first in their type: each counts for every id
+                while e < end and manifest[e][1] == EVERY:
+                    e += 1
+                every = manifest[i:e]
                 if which == ALL_IDS:
                     block: Any = manifest[i:end]
+                    if every:
+                        spread = [(typ, rid, cell, c) for rid in range(self.robots) for _, _, cell, c in every]
+                        block = spread + list(manifest[e:end])
                 else:
                     block = []
                     for rid in which:
+                        if every and 0 <= rid < self.robots:
+                            block.extend((typ, rid, cell, c) for _, _, cell, c in every)
                         j = bisect_left(manifest, (typ, rid), i, end)
                         while j < end and manifest[j][1] == rid:
                             block.append(manifest[j])
@@ -157,7 +169,7 @@ class Inbox:
                     if topic is not None:
                         counts[topic] = counts.get(topic, 0) + c
             i = end
-        return list(counts.items())
+        return [(topic, c) for topic, c in counts.items() if c > 0]  # 0: an EVERY record's, less one
 
     def _type_interest(self, typ: int) -> Any:
         """Which robot ids of message type ``typ`` this node may subscribe to: ``None`` (none),

@@ -254,7 +254,7 @@ class Launcher:
                             )
                             clocks.lockstep() if self.clock == "lockstep" else clocks.realtime()
                         else:  # stopped or failed before tick 0: let the nodes that are up finish
-                            publish_tick(bus, Tick(0, True, 0.0, self.rate, ()))
+                            publish_tick(bus, Tick(0, True, 0.0, self.rate, ()), self.s.run.robots)
                         self.collector.collect_rest(self.pump, self.sup, bus, self.out)
                         if self.clock == "realtime" and self.out.t_first is not None:
                             self.out.completed = self.collector.ran(self.sup)  # the final reports that came late count too

@@ -774,6 +774,8 @@ static PyObject *records(PyObject *self, PyObject *args) {
  * kinds[t] for a type id t < 256 is 0 (no such type), 1 (a topic without an id: the id must
  * be -1), 2 (keyed by a robot id: 0 <= id < robots) or 3 (keyed by a node id: in nodes); a
  * cell is -1 or in [0, max_cell]; a count in [0, max_count]. */
+#define EVERY (-2) /* fleet.wire.runtime.EVERY: a record for every robot id of the run */
+
 static PyObject *records_ok(PyObject *self, PyObject *args) {
     PyObject *recs, *nodes;
     Py_buffer kinds;
@@ -807,7 +809,7 @@ static PyObject *records_ok(PyObject *self, PyObject *args) {
         if (verdict != Py_True) break;
         long long t = v[0], r = v[1], cell = v[2], count = v[3];
         int k = (t >= 0 && t < 256) ? kind[t] : 0;
-        if (k == 0 || (k == 1 && r != -1) || (k == 2 && !(r >= 0 && r < robots))) {
+        if (k == 0 || (k == 1 && r != -1) || (k == 2 && !((r >= 0 && r < robots) || r == EVERY))) {
             verdict = Py_False;
         } else if (k == 3) {
             int in = PySet_Contains(nodes, PyTuple_GET_ITEM(rec, 1));
@@ -817,7 +819,7 @@ static PyObject *records_ok(PyObject *self, PyObject *args) {
             }
             if (!in) verdict = Py_False;
         }
-        if (verdict == Py_True && ((cell != -1 && !(cell >= 0 && cell <= max_cell)) || !(count >= 0 && count <= max_count)))
+        if (verdict == Py_True && ((cell != -1 && !(cell >= 0 && cell <= max_cell)) || !(count >= -max_count && count <= max_count)))
             verdict = Py_False;
     }
     PyBuffer_Release(&kinds);

@@ -19,6 +19,7 @@ from typing import Any, NamedTuple
 from fleet.wire import fast
 from fleet.wire import messages as m
 from fleet.wire.cellid import CELL_LIMIT, NO_CELL
+from fleet.wire.runtime import EVERY
 
 MAX_RECORDS = 1 << 16  # records of one variable-length field: a 1000-robot manifest holds ~3000
 MAX_COUNT = 1 << 24  # messages one manifest record may promise: a run's whole total, with room
@@ -104,13 +105,13 @@ def _record_ok(lim: RunLimits, rec: tuple[int, int, int, int]) -> bool:
         return False
     keyed, by_node = kind
     if keyed:
-        if not (lim.nodes.__contains__(r) if by_node else lim.robot_ok(r)):
+        if not (lim.nodes.__contains__(r) if by_node else lim.robot_ok(r) or r == EVERY):
             return False
     elif r != -1:
         return False
     if cell != NO_CELL and not 0 <= cell <= MAX_CELL_ID:
         return False
-    return 0 <= count <= MAX_COUNT
+    return -MAX_COUNT <= count <= MAX_COUNT  # a record beside an EVERY one may say "fewer"
 
 
 class _Plan(NamedTuple):

@@ -6,7 +6,8 @@ data topics carry a robot id, so :func:`fleet.wire.messages.check_sender` checks
 A *manifest* lists what was published during one tick as ``(message type, robot id or -1,
 cell id or -1, count)`` records; ``(type, robot id)`` names the topic (:func:`manifest_topic`),
 the cell id (:func:`fleet.wire.cellid.cell_id`) the spatial cell it was published under, so that a
-robot waits only for the simulator states of the cells it listens to.
+robot waits only for the simulator states of the cells it listens to. A record's robot id may
+be :data:`EVERY` (the vehicles' tick, :func:`compact`): its count for every robot id of the run.
 """
 
 from __future__ import annotations
@@ -19,6 +20,11 @@ from fleet.wire import keys
 from fleet.wire import messages as m
 
 Manifest = tuple[tuple[int, int, int, int], ...]
+
+# A record's robot id for the same count on the topic of every robot id of the run (0 .. robots
+# - 1); a record of one id beside it adds to it, so one with a negative count says that id has
+# fewer (:func:`compact`). Manifests are summed record by record as before (:func:`merge`).
+EVERY = -2
 
 
 def manifest_topic(msg_type: int, robot_id: int) -> str:
@@ -78,10 +84,11 @@ class Tick:
 class VehicleTick(Tick):
     """Coordinator -> vehicles: the same tick, its manifest without the records of the
     vehicles' reports to the ground (``GROUND`` types, :func:`fleet.wire.messages.register`),
-    which no vehicle subscribes to (:func:`vehicle_manifest`). At 100 robots that leaves
-    ~150 of ~360 records: each vehicle copies, checks, decodes and walks 5 KB a tick instead
-    of 12. A vehicle whose subscriptions take a ground type listens to the whole tick
-    (:func:`hears_ground`)."""
+    which no vehicle subscribes to (:func:`vehicle_manifest`), and with the records of one
+    message for each robot (the camera fixes) as one :data:`EVERY` record (:func:`compact`).
+    At 100 robots that leaves ~55 of ~360 records: each vehicle copies, checks, decodes and
+    walks ~2 KB a tick instead of 12. A vehicle whose subscriptions take a ground type listens
+    to the whole tick (:func:`hears_ground`)."""
 
     TYPE: ClassVar[int] = 14
     TOPIC: ClassVar[str] = keys.CLOCK_VEHICLE_TICK
@@ -106,9 +113,57 @@ def vehicle_manifest(manifest: Manifest) -> Manifest:
     return tuple(r for r in manifest if not _is_ground(r[0]))
 
 
-def vehicle_tick(t: Tick) -> VehicleTick:
-    """The vehicles' copy of tick ``t`` (:class:`VehicleTick`)."""
-    return VehicleTick(t.tick, t.final, t.epoch_s, t.rate, vehicle_manifest(t.manifest))
+def per_robot(type_id: int) -> bool:
+    """Whether message type ``type_id`` is published on one topic per robot id (not per node
+    id): the types whose records :func:`compact` may write as :data:`EVERY` records."""
+    cls = m.type_by_id(type_id)
+    return "{robot_id}" in cls.TOPIC and "node" not in cls.__dataclass_fields__
+
+
+def compact(manifest: Manifest, robots: int) -> Manifest:
+    """``manifest`` with the records of a per-robot type (:func:`per_robot`) in one cell (or none)
+    written as one :data:`EVERY` record of their most common count among the robot ids
+    ``0 .. robots - 1`` (0 for an id without one) and a record of the difference for each id
+    whose count differs, where that is shorter: the camera fixes of a fusion step, one for nearly
+    every robot (100 of a 100-robot vehicles' tick's ~150 records), become one record and one for
+    each robot not seen. :func:`expand` gives the manifest back; sorted as :func:`merge` sorts."""
+    groups: dict[tuple[int, int], dict[int, int]] = {}
+    out = []
+    for rec in manifest:
+        t, r, cell, c = rec
+        if 0 <= r < robots and per_robot(t):
+            groups.setdefault((t, cell), {})[r] = c
+        else:
+            out.append(rec)
+    for (t, cell), counts in groups.items():
+        tally: dict[int, int] = {}
+        for c in counts.values():
+            tally[c] = tally.get(c, 0) + 1
+        tally[0] = robots - len(counts) + tally.get(0, 0)
+        every = max(tally, key=lambda c: (tally[c], c))
+        if every == 0 or robots - tally[every] + 1 >= len(counts):  # not shorter
+            out.extend((t, r, cell, c) for r, c in counts.items())
+            continue
+        out.append((t, EVERY, cell, every))
+        out.extend((t, r, cell, counts.get(r, 0) - every) for r in range(robots) if counts.get(r, 0) != every)
+    return tuple(sorted(out))
+
+
+def expand(manifest: Manifest, robots: int) -> Manifest:
+    """The inverse of :func:`compact`: every :data:`EVERY` record as one record for each robot id
+    ``0 .. robots - 1``, summed with the records of single ids; what sums to 0 is left out."""
+    every = [(t, r, cell, c) for t, r, cell, c in manifest if r == EVERY]
+    if not every:
+        return manifest
+    rest = tuple(rec for rec in manifest if rec[1] != EVERY)
+    merged = merge([rest, tuple((t, r, cell, c) for t, _, cell, c in every for r in range(robots))])
+    return tuple(rec for rec in merged if rec[3] != 0)
+
+
+def vehicle_tick(t: Tick, robots: int) -> VehicleTick:
+    """The vehicles' copy of tick ``t`` of a run of ``robots`` robots (:class:`VehicleTick`): its
+    manifest without the ground types' records, compacted (:func:`compact`)."""
+    return VehicleTick(t.tick, t.final, t.epoch_s, t.rate, compact(vehicle_manifest(t.manifest), robots))
 
 
 def hears_ground(patterns: Iterable[str]) -> bool:

@@ -80,6 +80,9 @@ class Receiver:
             return
         self.counts["heard"] += 1
         d = math.hypot(msg.emu_x - x, msg.emu_y - y)
+        if d > self.params.range_m:  # radio.decide's first verdict, without the call: most of what a robot hears
+            self.counts["dropped_range"] += 1
+            return
         bad = self.link_bad.get(msg.robot_id, False)
         verdict = radio.decide(self.params, self.seed, msg.robot_id, self.me, msg.tick, d, bad)
         self.link_bad[msg.robot_id] = verdict.bad

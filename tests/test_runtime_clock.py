@@ -431,25 +431,30 @@ def test_vehicles_listen_to_the_vehicles_tick_unless_they_subscribe_to_a_ground_
     assert tick_topic(robot) == keys.CLOCK_TICK
     assert tick_topic(nodes.build("positioning", _SCENARIO, 0, 0, None)) == keys.CLOCK_TICK  # not a vehicle
     t = rm.Tick(7, False, 0.0, 1.0, ((m.SimState.TYPE, 3, 5, 1), (m.Truth.TYPE, 3, -1, 1), (m.PoseFix.TYPE, 3, -1, 1)))
-    v = rm.vehicle_tick(t, 30)
+    v = rm.vehicle_tick(t)
     assert isinstance(v, rm.Tick) and m.topic_of(v) == keys.CLOCK_VEHICLE_TICK and m.decode(m.encode(v)) == v
     assert (v.tick, v.final, v.manifest) == (7, False, ((m.SimState.TYPE, 3, 5, 1), (m.PoseFix.TYPE, 3, -1, 1)))
 
 
-def test_the_vehicles_tick_lists_a_fusion_step_s_fixes_as_one_record_and_the_robots_not_seen():
-    """A fix for 28 of 30 robots (and one robot's truth, a ground type) leaves one EVERY record
-    and two records of -1 in the vehicles' tick; the run's checks accept it, the codec gives it
+def test_a_published_tick_lists_one_message_for_each_robot_as_one_record_and_the_robots_without():
+    """A fix for 28 of 30 robots and every robot's truth leave, in the whole tick, one EVERY
+    record of truth and one of fixes with two records of -1; in the vehicles' tick the same
+    without the truth (a ground type). The run's checks accept both, the codec gives them
     back, and robot 4, not seen, waits for no fix where robot 3 waits for its own."""
     from fleet.runtime.inbox import Inbox
     from fleet.wire.limits import check
 
     fixes = tuple((m.PoseFix.TYPE, r, -1, 1) for r in range(30) if r not in (4, 17))
-    t = rm.Tick(7, False, 0.0, 1.0, rm.merge([fixes, ((m.SimState.TYPE, 3, 5, 1), (m.Truth.TYPE, 3, -1, 1))]))
-    v = rm.vehicle_tick(t, 30)
+    truths = tuple((m.Truth.TYPE, r, -1, 1) for r in range(30))
+    t = rm.Tick(7, False, 0.0, 1.0, rm.merge([fixes, truths, ((m.SimState.TYPE, 3, 5, 1),)]))
+    whole, v = rm.published(t, 30)
     P = m.PoseFix.TYPE
-    assert v.manifest == tuple(sorted([(m.SimState.TYPE, 3, 5, 1), (P, rm.EVERY, -1, 1), (P, 4, -1, -1), (P, 17, -1, -1)]))
-    assert m.decode(m.encode(v)) == v and check(v, run_limits(_SCENARIO)) is None
-    assert rm.expand(v.manifest, 30) == rm.vehicle_manifest(t.manifest)
+    fixed = [(m.SimState.TYPE, 3, 5, 1), (P, rm.EVERY, -1, 1), (P, 4, -1, -1), (P, 17, -1, -1)]
+    assert whole.manifest == tuple(sorted([*fixed, (m.Truth.TYPE, rm.EVERY, -1, 1)])) and (whole.tick, v.tick) == (7, 7)
+    assert v.manifest == tuple(sorted(fixed)) and m.topic_of(v) == keys.CLOCK_VEHICLE_TICK
+    for tick in (whole, v):
+        assert m.decode(m.encode(tick)) == tick and check(tick, run_limits(_SCENARIO)) is None
+    assert rm.expand(whole.manifest, 30) == t.manifest and rm.expand(v.manifest, 30) == rm.vehicle_manifest(t.manifest)
     waits = {}
     for rid in (3, 4):
         node = nodes.build("robot", _SCENARIO, 0, rid, None)

@@ -152,7 +152,7 @@ def _tick_payloads(n: int, cells_of: list[int]) -> dict[tuple[bool, bool, bool],
                     recs += [(m.SimState.TYPE, i, cells_of[i], 1)] if sims else []
                     recs += [(m.PoseFix.TYPE, i, -1, 1)] if fixes else []
                     recs += [(m.RadioStats.TYPE, i, -1, 1)] if stats else []
-                out[(sims, fixes, stats)] = m.encode(rt.vehicle_tick(rt.Tick(1, False, 0.0, 1.0, rt.merge([tuple(recs)])), n))
+                out[(sims, fixes, stats)] = m.encode(rt.published(rt.Tick(1, False, 0.0, 1.0, rt.merge([tuple(recs)])), n)[1])
     return out
 
 

@@ -23,7 +23,7 @@ from fleet.runtime.supervisor import SUPERVISE_S, Supervisor
 from fleet.runtime.transport import Bus
 from fleet.scenario import faults
 from fleet.wire.messages import FaultCommand
-from fleet.wire.runtime import Done, Tick, vehicle_tick
+from fleet.wire.runtime import Done, Tick, published
 
 STALL_S = 120.0  # lockstep: no tick completed for this long means something is wrong: stop
 STOP_CUT_S = 2.0  # lockstep, after a signal: how long the final tick may take before it is cut
@@ -38,10 +38,10 @@ RESTART_LEAD_S = 3.0  # realtime: a restart after a kill starts its process this
 
 
 def publish_tick(bus: Bus, t: Tick, robots: int) -> None:
-    """Publish clock message ``t`` for every node, and its copy for the vehicles of a run of
-    ``robots`` robots (:class:`fleet.wire.runtime.VehicleTick`)."""
-    bus.publish(t)
-    bus.publish(vehicle_tick(t, robots))
+    """Publish clock message ``t`` of a run of ``robots`` robots for every node, and its copy
+    for the vehicles (:func:`fleet.wire.runtime.published`)."""
+    for msg in published(t, robots):
+        bus.publish(msg)
 
 
 class ClockDriver:

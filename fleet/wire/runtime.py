@@ -84,11 +84,12 @@ class Tick:
 class VehicleTick(Tick):
     """Coordinator -> vehicles: the same tick, its manifest without the records of the
     vehicles' reports to the ground (``GROUND`` types, :func:`fleet.wire.messages.register`),
-    which no vehicle subscribes to (:func:`vehicle_manifest`), and with the records of one
-    message for each robot (the camera fixes) as one :data:`EVERY` record (:func:`compact`).
-    At 100 robots that leaves ~55 of ~360 records: each vehicle copies, checks, decodes and
-    walks ~2 KB a tick instead of 12. A vehicle whose subscriptions take a ground type listens
-    to the whole tick (:func:`hears_ground`)."""
+    which no vehicle subscribes to (:func:`vehicle_manifest`). Both copies list one message
+    for each robot (every robot's truth, a fusion step's fixes) as one :data:`EVERY` record
+    (:func:`compact`, :func:`published`): at 100 robots the whole tick holds ~100 records
+    instead of ~360, the vehicles' ~100 or 2 instead of ~200 or ~100 (after a radio tick, after
+    a camera frame). A vehicle whose subscriptions take a ground type listens to the whole tick
+    (:func:`hears_ground`)."""
 
     TYPE: ClassVar[int] = 14
     TOPIC: ClassVar[str] = keys.CLOCK_VEHICLE_TICK
@@ -160,10 +161,17 @@ def expand(manifest: Manifest, robots: int) -> Manifest:
     return tuple(rec for rec in merged if rec[3] != 0)
 
 
-def vehicle_tick(t: Tick, robots: int) -> VehicleTick:
-    """The vehicles' copy of tick ``t`` of a run of ``robots`` robots (:class:`VehicleTick`): its
-    manifest without the ground types' records, compacted (:func:`compact`)."""
-    return VehicleTick(t.tick, t.final, t.epoch_s, t.rate, compact(vehicle_manifest(t.manifest), robots))
+def vehicle_tick(t: Tick) -> VehicleTick:
+    """The vehicles' copy of tick ``t`` (:class:`VehicleTick`)."""
+    return VehicleTick(t.tick, t.final, t.epoch_s, t.rate, vehicle_manifest(t.manifest))
+
+
+def published(t: Tick, robots: int) -> tuple[Tick, VehicleTick]:
+    """Tick ``t`` as the clock of a run of ``robots`` robots publishes it: for every node with its
+    manifest compacted (:func:`compact`: every robot's truth and telemetry, a fusion step's
+    fixes, one record each), and the vehicles' copy of that (:func:`vehicle_tick`)."""
+    whole = Tick(t.tick, t.final, t.epoch_s, t.rate, compact(t.manifest, robots))
+    return whole, vehicle_tick(whole)
 
 
 def hears_ground(patterns: Iterable[str]) -> bool:

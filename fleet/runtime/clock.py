@@ -67,7 +67,8 @@ class Lockstep:
             for msg in controls:
                 e = manifest_entry(msg)
                 extra[e] = extra.get(e, 0) + 1
-            manifest = merge([manifest, tuple((t, r, NO_CELL, c) for (t, r), c in extra.items())])
+            if extra:  # most ticks forward nothing: the nodes' manifest as it is
+                manifest = merge([manifest, tuple((t, r, NO_CELL, c) for (t, r), c in extra.items())])
         self.k = k
         self.done = {}
         if final:

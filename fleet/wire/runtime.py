@@ -12,12 +12,16 @@ be :data:`EVERY` (the vehicles' tick, :func:`compact`): its count for every robo
 
 from __future__ import annotations
 
+from bisect import bisect_left
+from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass
+from itertools import chain
 from typing import Any, ClassVar
 
 from fleet.wire import keys
 from fleet.wire import messages as m
+from fleet.wire.cellid import NO_CELL
 
 Manifest = tuple[tuple[int, int, int, int], ...]
 
@@ -46,12 +50,18 @@ def data_patterns() -> tuple[str, ...]:
 
 
 def merge(parts: Iterable[Manifest]) -> Manifest:
-    """Sum several manifests into one, sorted (the same bytes whatever order they came in)."""
+    """Sum several manifests into one, sorted (the same bytes whatever order they came in).
+    On the lockstep barrier's path at every tick (the nodes' ``Done`` reports): where no two
+    records name the same (type, robot id, cell), the common case (each node reports its
+    own messages), the sorted records themselves, without a sum."""
+    recs = sorted(chain.from_iterable(parts))
+    keys = [rec[:3] for rec in recs]
+    if len(set(keys)) == len(keys):
+        return tuple(recs)
     tot: dict[tuple[int, int, int], int] = {}
-    for part in parts:
-        for t, r, cell, c in part:
-            tot[(t, r, cell)] = tot.get((t, r, cell), 0) + c
-    return tuple((t, r, cell, c) for (t, r, cell), c in sorted(tot.items()))
+    for t, r, cell, c in recs:
+        tot[(t, r, cell)] = tot.get((t, r, cell), 0) + c
+    return tuple((t, r, cell, c) for (t, r, cell), c in tot.items())
 
 
 class _NodeTopic:
@@ -114,25 +124,54 @@ def vehicle_manifest(manifest: Manifest) -> Manifest:
     return tuple(r for r in manifest if not _is_ground(r[0]))
 
 
+_PER_ROBOT: dict[int, bool] = {}  # type id -> per_robot()
+
+
 def per_robot(type_id: int) -> bool:
     """Whether message type ``type_id`` is published on one topic per robot id (not per node
     id): the types whose records :func:`compact` may write as :data:`EVERY` records."""
-    cls = m.type_by_id(type_id)
-    return "{robot_id}" in cls.TOPIC and "node" not in cls.__dataclass_fields__
+    got = _PER_ROBOT.get(type_id)
+    if got is None:
+        cls = m.type_by_id(type_id)
+        got = _PER_ROBOT[type_id] = "{robot_id}" in cls.TOPIC and "node" not in cls.__dataclass_fields__
+    return got
 
 
 def compact(manifest: Manifest, robots: int) -> Manifest:
-    """``manifest`` with the records of a per-robot type (:func:`per_robot`) in one cell (or none)
-    written as one :data:`EVERY` record of their most common count among the robot ids
-    ``0 .. robots - 1`` (0 for an id without one) and a record of the difference for each id
-    whose count differs, where that is shorter: the camera fixes of a fusion step, one for nearly
-    every robot (100 of a 100-robot vehicles' tick's ~150 records), become one record and one for
-    each robot not seen. :func:`expand` gives the manifest back; sorted as :func:`merge` sorts."""
+    """``manifest`` (merged: sorted, one record per type, robot id and cell) with the records
+    of a per-robot type (:func:`per_robot`) in one cell (or none) written as one :data:`EVERY`
+    record of their most common count among the robot ids ``0 .. robots - 1`` (0 for an id
+    without one) and a record of the difference for each id whose count differs, where that is
+    shorter: a fusion step's camera fixes, one for nearly every robot, become one record and
+    one of -1 for each robot not seen. :func:`expand` gives the manifest back; sorted as
+    :func:`merge` sorts. On the lockstep barrier's path at every tick: a type's records are
+    found by bisection, and the common block (one message for each of most robots, no cell)
+    is written without counting."""
+    out: list[tuple[int, int, int, int]] = []
+    i, n = 0, len(manifest)
+    while i < n:
+        t = manifest[i][0]
+        end = bisect_left(manifest, (t + 1,), i)
+        block, i = manifest[i:end], end
+        if 2 * len(block) <= robots + 1 or not per_robot(t):  # no group of it could be shorter
+            out.extend(block)
+        elif all(cell == NO_CELL and c == 1 and 0 <= r < robots for _, r, cell, c in block):
+            out.append((t, EVERY, NO_CELL, 1))
+            out.extend((t, r, NO_CELL, -1) for r in sorted(set(range(robots)).difference(r for _, r, _, _ in block)))
+        else:
+            out.extend(_compact_block(block, robots))
+    return tuple(sorted(out))
+
+
+def _compact_block(block: Manifest, robots: int) -> list[tuple[int, int, int, int]]:
+    """:func:`compact` of one type's records, whatever their cells and counts."""
+    if 2 * max(Counter(cell for _, _, cell, _ in block).values()) <= robots + 1:  # simulator states: cells of a few each
+        return list(block)
     groups: dict[tuple[int, int], dict[int, int]] = {}
     out = []
-    for rec in manifest:
+    for rec in block:
         t, r, cell, c = rec
-        if 0 <= r < robots and per_robot(t):
+        if 0 <= r < robots:
             groups.setdefault((t, cell), {})[r] = c
         else:
             out.append(rec)
@@ -147,7 +186,7 @@ def compact(manifest: Manifest, robots: int) -> Manifest:
             continue
         out.append((t, EVERY, cell, every))
         out.extend((t, r, cell, counts.get(r, 0) - every) for r in range(robots) if counts.get(r, 0) != every)
-    return tuple(sorted(out))
+    return out
 
 
 def expand(manifest: Manifest, robots: int) -> Manifest:

@@ -70,6 +70,22 @@ def test_manifest_topics_and_merge():
     assert rm.merge([a, b]) == rm.merge([b, a]) == ((1, 3, -1, 1), (2, 3, -1, 3), (4, -1, -1, 1))
 
 
+_PART = st.lists(st.tuples(st.integers(0, 3), st.integers(-2, 3), st.integers(-1, 2), st.integers(-2, 3)), max_size=6)
+
+
+@given(st.lists(_PART, max_size=5))
+@settings(max_examples=300, deadline=None)
+def test_merge_sums_each_type_id_and_cell_whatever_the_order(parts):
+    """The reports' manifests summed record by record, sorted, in any order of the parts and
+    of the records in each (the merge skips the sum where no key repeats: the same result)."""
+    tot = collections.Counter()
+    for part in parts:
+        for t, r, cell, c in part:
+            tot[(t, r, cell)] += c
+    want = tuple((*key, c) for key, c in sorted(tot.items()))
+    assert rm.merge(parts) == rm.merge([tuple(reversed(p)) for p in reversed(parts)]) == want
+
+
 def test_lockstep_barrier_waits_for_every_member():
     ls = Lockstep(ticks=3, members={0, 1, 2}, tick_s=0.05)
     step = ls.start()

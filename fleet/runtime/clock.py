@@ -79,7 +79,8 @@ class Lockstep:
         return self._step(0, (), final=self.ticks == 0)
 
     def complete(self) -> bool:
-        return self.members.issubset(self.done)
+        # done only ever holds members (on_done, drop): the sizes first, at every Done of a tick
+        return len(self.done) >= len(self.members) and self.members.issubset(self.done)
 
     def _advance(self) -> Step | None:
         if self.finished or not self.complete():

@@ -278,14 +278,15 @@ class ClockDriver:
                         self.process_faults(step.tick.tick, ls)
                     self.publish_step(step)
                     tick_out = time.monotonic()
-            self.progress.update(
-                ls.completed * self.s.run.tick_s,
-                now - out.t_first,
-                sup.live_robots(),
-                self.s.run.robots,
-                ls.published,
-                note=self.fault_note(ls.completed),
-            )
+            if self.progress.due():
+                self.progress.update(
+                    ls.completed * self.s.run.tick_s,
+                    now - out.t_first,
+                    sup.live_robots(),
+                    self.s.run.robots,
+                    ls.published,
+                    note=self.fault_note(ls.completed),
+                )
         self.progress.update(
             ls.completed * self.s.run.tick_s,
             (out.t_end or now) - out.t_first,
@@ -360,14 +361,15 @@ class ClockDriver:
             sim_s = min(robots, default=0) * self.s.run.tick_s
             if robots and not final_sent:  # the vehicles' lateness and the fabric's backlog, together
                 out.truth_lag_max_s = max(out.truth_lag_max_s, min(k_now, self.s.ticks) * self.s.run.tick_s - sim_s)
-            self.progress.update(
-                sim_s,
-                time.time() - epoch,
-                sup.live_robots(),
-                self.s.run.robots,
-                sum(self.bus.received.values()),
-                note=self.fault_note(int(round(sim_s / self.s.run.tick_s))),
-            )
+            if self.progress.due():
+                self.progress.update(
+                    sim_s,
+                    time.time() - epoch,
+                    sup.live_robots(),
+                    self.s.run.robots,
+                    sum(self.bus.received.values()),
+                    note=self.fault_note(int(round(sim_s / self.s.run.tick_s))),
+                )
         self.thaw()
         # the run lasts at least until its last tick's period is over
         out.t_end = max(time.monotonic(), out.t_first + rt.due(self.s.ticks) - epoch)

@@ -24,6 +24,11 @@ class Progress:
         self.last_t = time.monotonic()
         self.shown = False
 
+    def due(self) -> bool:
+        """Whether an :meth:`update` now would show a line: a loop that wakes many times a tick
+        asks this first, rather than count its live robots at every wake-up."""
+        return time.monotonic() - self.last >= PROGRESS_S
+
     def update(self, sim_s: float, wall_s: float, robots: int, of: int, msgs: int, force: bool = False, note: str = "") -> None:
         """``note``: said at the end of the line (the faults in force)."""
         now = time.monotonic()

@@ -92,6 +92,11 @@ def test_out_of_run_ids_and_ticks_are_refused():
     for bad in [(m.TargetState.TYPE, rt.EVERY, -1, 1), (rt.Done.TYPE, rt.EVERY, -1, 1), (m.PoseFix.TYPE, -3, -1, 1)]:
         assert "manifest record" in limits.check(rt.Tick(1, False, 0.0, 1.0, (bad,)), LIM)
     assert "manifest record" in limits.check(rt.Tick(1, False, 0.0, 1.0, ((*fewer[:3], -limits.MAX_COUNT - 1),)), LIM)
+    # a node that waits for every robot's fixes spreads each EVERY record over the fleet: bounded
+    many = tuple((m.SimState.TYPE, rt.EVERY, cell, 1) for cell in range(limits.MAX_EVERY + 1))
+    assert limits.check(rt.Tick(1, False, 0.0, 1.0, many[:-1]), LIM) is None
+    assert "EVERY manifest records" in limits.check(rt.Tick(1, False, 0.0, 1.0, many), LIM)
+    assert "EVERY manifest records" in limits.check(rt.Tick(2, False, 0.0, 1.0, many), LIM)  # the good records cached
 
 
 def test_the_cache_of_good_manifest_records_is_per_run():

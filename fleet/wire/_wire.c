@@ -21,10 +21,11 @@
  *                                         little-endian int64 quadruples: a tuple of 4-tuples of
  *                                         ints, as struct.iter_unpack("<qqqq", buf) gives, with
  *                                         each record seen before given as the same tuple
- *   records_ok(recs, kinds, robots, nodes, max_cell, max_count)
+ *   records_ok(recs, kinds, robots, nodes, max_cell, max_count[, max_every])
  *                                         fleet.wire.limits: True if every manifest record is
- *                                         one _record_ok accepts, False if one is not, None if it
- *                                         cannot tell (a record not a 4-tuple of ints of 64 bits)
+ *                                         one _record_ok accepts (and, given max_every, at most
+ *                                         that many are EVERY records), False if one is not, None
+ *                                         if it cannot tell (a record not a 4-tuple of ints of 64 bits)
  *
  * The decoder accepts a payload only if the Python codec (fleet/wire/messages.py) would: the
  * exact length, the version and type bytes, every f64 finite. On None the caller runs the
@@ -779,8 +780,9 @@ static PyObject *records(PyObject *self, PyObject *args) {
 static PyObject *records_ok(PyObject *self, PyObject *args) {
     PyObject *recs, *nodes;
     Py_buffer kinds;
-    long long robots, max_cell, max_count;
-    if (!PyArg_ParseTuple(args, "O!y*LOLL", &PyTuple_Type, &recs, &kinds, &robots, &nodes, &max_cell, &max_count))
+    long long robots, max_cell, max_count, max_every = -1, every = 0;
+    if (!PyArg_ParseTuple(args, "O!y*LOLL|L", &PyTuple_Type, &recs, &kinds, &robots, &nodes, &max_cell, &max_count,
+                          &max_every))
         return NULL;
     PyObject *verdict = Py_True;
     if (kinds.len != 256 || !PyAnySet_Check(nodes)) {
@@ -821,6 +823,7 @@ static PyObject *records_ok(PyObject *self, PyObject *args) {
         }
         if (verdict == Py_True && ((cell != -1 && !(cell >= 0 && cell <= max_cell)) || !(count >= -max_count && count <= max_count)))
             verdict = Py_False;
+        if (verdict == Py_True && r == EVERY && max_every >= 0 && ++every > max_every) verdict = Py_False;
     }
     PyBuffer_Release(&kinds);
     return Py_NewRef(verdict);
@@ -835,7 +838,7 @@ static PyMethodDef methods[] = {
     {"records", records, METH_VARARGS,
      "records(buf): the 4-tuples of ints of buf's 32-byte records, each record seen before as the same tuple."},
     {"records_ok", records_ok, METH_VARARGS,
-     "records_ok(recs, kinds, robots, nodes, max_cell, max_count): every manifest record good (True), one not (False), cannot tell (None)."},
+     "records_ok(recs, kinds, robots, nodes, max_cell, max_count[, max_every]): every manifest record good (True), one not (False), cannot tell (None)."},
     {"drain", drain, METH_VARARGS,
      "drain(sub, out, budget, routes, slow, put[, count]): Bus._take, each sample through its key's Route or slow(sample)."},
     {NULL, NULL, 0, NULL},

@@ -23,6 +23,8 @@ from fleet.wire.runtime import EVERY
 
 MAX_RECORDS = 1 << 16  # records of one variable-length field: a 1000-robot manifest holds ~3000
 MAX_COUNT = 1 << 24  # messages one manifest record may promise: a run's whole total, with room
+MAX_EVERY = 64  # EVERY records in one manifest: one per per-robot type and cell (a tick holds ~3); a
+# node that waits for every robot's messages spreads each over the fleet, so they are bounded
 MAX_PAYLOAD = 1 << 22  # bytes: a 1000-robot manifest is ~50 kB
 TICK_SLACK = 1  # a tick field may be -1 (a node's final report) .. ticks + TICK_SLACK
 MAX_CELL_ID = ((2 * CELL_LIMIT) << 16) | (2 * CELL_LIMIT)
@@ -170,9 +172,12 @@ def check(msg: Any, lim: RunLimits) -> str | None:
             if (
                 type(recs) is tuple
                 and fast.wire is not None
-                and fast.wire.records_ok(recs, _kinds_table(), lim.robots, lim.nodes, MAX_CELL_ID, MAX_COUNT)
+                and fast.wire.records_ok(recs, _kinds_table(), lim.robots, lim.nodes, MAX_CELL_ID, MAX_COUNT, MAX_EVERY)
             ):
                 continue
+            every = sum(1 for rec in recs if rec[1] == EVERY)
+            if every > MAX_EVERY:
+                return f"{every} EVERY manifest records"
             good = _GOOD.get(lim)
             if good is None or len(good) > GOOD_MAX:
                 if len(_GOOD) >= GOOD_RUNS_MAX:  # a process checks for one run; tests make many

@@ -278,6 +278,7 @@ class ClockDriver:
                         self.process_faults(step.tick.tick, ls)
                     self.publish_step(step)
                     tick_out = time.monotonic()
+            note = self.fault_note(ls.completed)  # said as the ticks go by, the line or not
             if self.progress.due():
                 self.progress.update(
                     ls.completed * self.s.run.tick_s,
@@ -285,7 +286,7 @@ class ClockDriver:
                     sup.live_robots(),
                     self.s.run.robots,
                     ls.published,
-                    note=self.fault_note(ls.completed),
+                    note=note,
                 )
         self.progress.update(
             ls.completed * self.s.run.tick_s,
@@ -361,14 +362,10 @@ class ClockDriver:
             sim_s = min(robots, default=0) * self.s.run.tick_s
             if robots and not final_sent:  # the vehicles' lateness and the fabric's backlog, together
                 out.truth_lag_max_s = max(out.truth_lag_max_s, min(k_now, self.s.ticks) * self.s.run.tick_s - sim_s)
+            note = self.fault_note(int(round(sim_s / self.s.run.tick_s)))  # said as the ticks go by
             if self.progress.due():
                 self.progress.update(
-                    sim_s,
-                    time.time() - epoch,
-                    sup.live_robots(),
-                    self.s.run.robots,
-                    sum(self.bus.received.values()),
-                    note=self.fault_note(int(round(sim_s / self.s.run.tick_s))),
+                    sim_s, time.time() - epoch, sup.live_robots(), self.s.run.robots, sum(self.bus.received.values()), note=note
                 )
         self.thaw()
         # the run lasts at least until its last tick's period is over

@@ -26,7 +26,7 @@ class Progress:
 
     def due(self) -> bool:
         """Whether an :meth:`update` now would show a line: a loop that wakes many times a tick
-        asks this first, rather than count its live robots at every wake-up."""
+        asks this first, rather than count its live robots for the line at every wake-up."""
         return time.monotonic() - self.last >= PROGRESS_S
 
     def update(self, sim_s: float, wall_s: float, robots: int, of: int, msgs: int, force: bool = False, note: str = "") -> None:

@@ -132,7 +132,7 @@ class Inbox:
         records of a type this node never subscribes to (most of a large run's: every robot's
         truth and telemetry, the others' fixes) are skipped by bisection, not read. An
         :data:`fleet.wire.runtime.EVERY` record counts for each robot id of the run
-        (the vehicles' tick, :func:`fleet.wire.runtime.compact`)."""
+        (a published tick, :func:`fleet.wire.runtime.compact`)."""
         counts: dict[str, int] = {}
         topics = self._record_topic
         i, n = 0, len(manifest)

@@ -773,8 +773,9 @@ static PyObject *records(PyObject *self, PyObject *args) {
 
 /* fleet.wire.limits._record_ok over a whole manifest in one pass, without hashing a record:
  * kinds[t] for a type id t < 256 is 0 (no such type), 1 (a topic without an id: the id must
- * be -1), 2 (keyed by a robot id: 0 <= id < robots) or 3 (keyed by a node id: in nodes); a
- * cell is -1 or in [0, max_cell]; a count in [0, max_count]. */
+ * be -1), 2 (keyed by a robot id: 0 <= id < robots, or EVERY) or 3 (keyed by a node id: in
+ * nodes); a cell is -1 or in [0, max_cell]; a count in [-max_count, max_count] (one beside an
+ * EVERY record may say fewer). */
 #define EVERY (-2) /* fleet.wire.runtime.EVERY: a record for every robot id of the run */
 
 static PyObject *records_ok(PyObject *self, PyObject *args) {

@@ -6,8 +6,8 @@ data topics carry a robot id, so :func:`fleet.wire.messages.check_sender` checks
 A *manifest* lists what was published during one tick as ``(message type, robot id or -1,
 cell id or -1, count)`` records; ``(type, robot id)`` names the topic (:func:`manifest_topic`),
 the cell id (:func:`fleet.wire.cellid.cell_id`) the spatial cell it was published under, so that a
-robot waits only for the simulator states of the cells it listens to. A record's robot id may
-be :data:`EVERY` (the vehicles' tick, :func:`compact`): its count for every robot id of the run.
+robot waits only for the simulator states of the cells it listens to. In a published tick a
+record's robot id may be :data:`EVERY` (:func:`compact`): its count for every robot id of the run.
 """
 
 from __future__ import annotations
@@ -167,15 +167,16 @@ def _compact_block(block: Manifest, robots: int) -> list[tuple[int, int, int, in
     """:func:`compact` of one type's records, whatever their cells and counts."""
     if 2 * max(Counter(cell for _, _, cell, _ in block).values()) <= robots + 1:  # simulator states: cells of a few each
         return list(block)
-    groups: dict[tuple[int, int], dict[int, int]] = {}
+    t = block[0][0]
+    groups: dict[int, dict[int, int]] = {}  # cell -> robot id -> count
     out = []
     for rec in block:
-        t, r, cell, c = rec
+        _, r, cell, c = rec
         if 0 <= r < robots:
-            groups.setdefault((t, cell), {})[r] = c
+            groups.setdefault(cell, {})[r] = c
         else:
             out.append(rec)
-    for (t, cell), counts in groups.items():
+    for cell, counts in groups.items():
         tally: dict[int, int] = {}
         for c in counts.values():
             tally[c] = tally.get(c, 0) + 1

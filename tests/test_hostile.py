@@ -86,7 +86,7 @@ def test_out_of_run_ids_and_ticks_are_refused():
     assert "manifest record" in limits.check(rt.Tick(1, False, 0.0, 1.0, ((250, -1, -1, 1),)), LIM)
     assert "manifest record" in limits.check(rt.Tick(1, False, 0.0, 1.0, ((m.SimState.TYPE, 77, -1, 1),)), LIM)
     assert "robot id" in limits.check(m.PoseFix(42, 1, 0.0, 0.0, 0, 0, 0, 0, 0, 1), LIM)
-    # EVERY (the vehicles' tick's record for every robot) only for a type with a topic per robot
+    # EVERY (a published tick's record for every robot) only for a type with a topic per robot
     every, fewer = (m.PoseFix.TYPE, rt.EVERY, -1, 1), (m.PoseFix.TYPE, 3, -1, -1)
     assert limits.check(rt.Tick(1, False, 0.0, 1.0, (every, fewer)), LIM) is None
     for bad in [(m.TargetState.TYPE, rt.EVERY, -1, 1), (rt.Done.TYPE, rt.EVERY, -1, 1), (m.PoseFix.TYPE, -3, -1, 1)]:

@@ -498,7 +498,7 @@ def test_a_compacted_manifest_is_the_same_manifest_to_every_node(fixes, truths, 
 
     per = [(m.PoseFix.TYPE, r, -1, c) for r, c in fixes.items() if c]
     per += [(m.Truth.TYPE, r, -1, c) for r, c in truths.items() if c]
-    per += [(m.SimState.TYPE, r, 5 + r % 2, c) for r, c in states.items() if c]  # two cells
+    per += [(m.SimState.TYPE, r, 5 if r % 5 else 6, c) for r, c in states.items() if c]  # most in one cell
     manifest = rm.merge([tuple(per), tuple(recs)])
     short = rm.compact(manifest, 30)
     assert len(short) <= len(manifest) and rm.expand(short, 30) == manifest

@@ -360,8 +360,8 @@ class RobotNode:
         self.v_s, self.w_s, self.v_c, self.w_c, self.u_v, self.u_w = v[11:17]
         self.truth = PlantState(*v[17:24])
         self.cs_v, self.cs_w = onboard.unpack_inner(self.cs_v, v[24:28]), onboard.unpack_inner(self.cs_w, v[28:32])
-        o, n = self.odo_out.tolist(), len(estimation.Odo._fields)
-        recs = [estimation.Odo(*o[j : j + n]) for j in range(0, len(o), n)]
+        fields = iter(self.odo_out.tolist())  # the tick's odometry records, field after field
+        recs = list(map(estimation.Odo._make, zip(*[fields] * len(estimation.Odo._fields))))
         hist = estimation.extend_history(e.history, recs, self.est_p.history_s)
         self.est = estimation.EstState(*v[32:44], tuple(v[44:50]), hist, e.last_fix_t, e.rejected)
 

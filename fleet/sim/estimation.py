@@ -136,12 +136,11 @@ def extend_history(history: tuple[Odo, ...], records: list[Odo], history_s: floa
     """The odometry history with ``records`` appended one step at a time: each record goes
     on the end and, after it, the oldest goes if it starts more than ``history_s`` before the
     record does (:func:`propagate` adds one a step; a compiled loop a tick's at once)."""
-    hist, first = list(history), 0
-    for rec in records:
-        hist.append(rec)
+    hist, first = history + tuple(records), 0
+    for rec in records:  # hist[first] is among those on when rec went on: at most one goes a step
         if hist[first].t < rec.t - history_s:
             first += 1
-    return tuple(hist[first:])
+    return hist[first:]
 
 
 def odometry_at(s: EstState, t: float) -> tuple[float, float, float] | None:

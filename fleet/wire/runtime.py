@@ -12,6 +12,7 @@ record's robot id may be :data:`EVERY` (:func:`compact`): its count for every ro
 
 from __future__ import annotations
 
+import functools
 from bisect import bisect_left
 from collections import Counter
 from collections.abc import Iterable
@@ -105,18 +106,12 @@ class VehicleTick(Tick):
     TOPIC: ClassVar[str] = keys.CLOCK_VEHICLE_TICK
 
 
-_GROUND: dict[int, bool] = {}  # type id -> whether it is a GROUND type
-
-
+@functools.cache
 def _is_ground(type_id: int) -> bool:
-    got = _GROUND.get(type_id)
-    if got is None:
-        try:
-            got = bool(getattr(m.type_by_id(type_id), "GROUND", False))
-        except KeyError:  # not a type of this process: kept (a vehicle may know it)
-            got = False
-        _GROUND[type_id] = got
-    return got
+    try:
+        return bool(getattr(m.type_by_id(type_id), "GROUND", False))
+    except KeyError:  # not a type of this process: kept (a vehicle may know it)
+        return False
 
 
 def vehicle_manifest(manifest: Manifest) -> Manifest:
@@ -124,17 +119,14 @@ def vehicle_manifest(manifest: Manifest) -> Manifest:
     return tuple(r for r in manifest if not _is_ground(r[0]))
 
 
-_PER_ROBOT: dict[int, bool] = {}  # type id -> per_robot()
-
-
+@functools.cache
 def per_robot(type_id: int) -> bool:
-    """Whether message type ``type_id`` is published on one topic per robot id (not per node
-    id): the types whose records :func:`compact` may write as :data:`EVERY` records."""
-    got = _PER_ROBOT.get(type_id)
-    if got is None:
-        cls = m.type_by_id(type_id)
-        got = _PER_ROBOT[type_id] = "{robot_id}" in cls.TOPIC and "node" not in cls.__dataclass_fields__
-    return got
+    """Whether message type ``type_id`` is published on one topic per robot id (a template, as
+    :func:`manifest_entry` reads it, of a type without a node id: ``_NodeTopic``'s): the types
+    whose records :func:`compact` may write as :data:`EVERY` records (and the run's checks accept
+    so, :func:`fleet.wire.limits._record_kind`)."""
+    cls = m.type_by_id(type_id)
+    return "{" in cls.TOPIC and "node" not in cls.__dataclass_fields__
 
 
 def compact(manifest: Manifest, robots: int) -> Manifest:

@@ -56,8 +56,8 @@ def merge(parts: Iterable[Manifest]) -> Manifest:
     records name the same (type, robot id, cell), the common case (each node reports its
     own messages), the sorted records themselves, without a sum."""
     recs = sorted(chain.from_iterable(parts))
-    keys = [rec[:3] for rec in recs]
-    if len(set(keys)) == len(keys):
+    named = [rec[:3] for rec in recs]  # (type, robot id, cell): what a record counts
+    if len(set(named)) == len(named):
         return tuple(recs)
     tot: dict[tuple[int, int, int], int] = {}
     for t, r, cell, c in recs:
